@@ -1,0 +1,1 @@
+"""jaxddpg: pure-JAX vectorised DDPG for the two-agent Tennis task."""
