@@ -1,0 +1,101 @@
+"""``python -m jaxddpg.train``: one DDPG training on Tennis, with progress, stopping once solved.
+
+Every Config field is a flag (``--lr-actor 1e-3``, ``--hidden 128 128``...). Writes
+results.json, scores.csv, scores.png and the networks into ``--out``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import numpy as np
+import tyro
+
+from jaxddpg import artifacts
+from jaxddpg.config import Config, replay_bytes
+from jaxddpg.episodes import episodes, moving_average, post_solve_stability, solved_episode
+from jaxddpg.runner import run
+
+
+@dataclass(frozen=True)
+class Args:
+    """Train shared DDPG on the two-agent Tennis task."""
+
+    config: Config = Config()
+    seed: int = 0
+    """Random seed of the run (network init, serves, noise, replay sampling)."""
+    out: Path | None = None
+    """Output folder (default: runs/train-<time>-seed<seed>); must be new or empty."""
+    full_budget: bool = False
+    """Keep training to --total-steps after solving (default: stop at the chunk that solves)."""
+    force: bool = False
+    """Allow writing into an --out folder that already holds files."""
+    progress: bool = True
+    """Show a progress bar."""
+
+
+def summarise(log, seed: int, config: Config, env_steps: int, wall: float, compile_s: float) -> dict:
+    """results.json for one run; ``log`` is one run's StepLog (steps, ...)."""
+    scores, lengths = episodes(log.done, log.score, log.length)
+    avg = moving_average(scores) if len(scores) else np.zeros(0)
+    updated = np.asarray(log.updated, bool)
+    q = np.asarray(log.q_mean)[updated]
+    return {
+        "seed": seed,
+        "solved_episode": solved_episode(scores),
+        "episodes": int(len(scores)),
+        "env_steps": int(env_steps),
+        "wall_seconds": round(wall, 3),
+        "compile_seconds": round(compile_s, 3),
+        "env_steps_per_second": round(env_steps / max(wall - compile_s, 1e-9), 1),
+        "final_avg100": float(avg[-1]) if len(avg) else None,
+        "max_avg100": float(avg.max()) if len(avg) else None,
+        "post_solve_stability": post_solve_stability(scores),
+        "final_critic_loss": float(np.asarray(log.critic_loss)[updated][-1]) if updated.any() else None,
+        "final_q_mean": float(q[-1]) if len(q) else None,
+        "replay_bytes": replay_bytes(config),
+        "config": artifacts.config_dict(config),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    try:
+        args = tyro.cli(Args, args=argv, config=(tyro.conf.OmitArgPrefixes,))
+    except ValueError as e:  # Config validation: name the bad field, no traceback
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2)
+    c = args.config
+    out = args.out or Path("runs") / f"train-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
+    try:
+        out = artifacts.prepare_out(out, args.force)
+    except FileExistsError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2)
+    print(f"jaxddpg.train: seed {args.seed}, {c.total_steps:,} env steps max, {c.num_envs} env(s), "
+          f"replay {replay_bytes(c) / 2**20:,.0f} MiB, on {jax.devices()[0].platform} -> {out}")
+
+    result = run(c, jax.random.PRNGKey(args.seed)[None], stop_when_solved=not args.full_budget, progress=args.progress)
+    log = jax.tree.map(lambda x: x[0], result.log)
+    summary = summarise(log, args.seed, c, result.env_steps, result.wall_seconds, result.compile_seconds)
+
+    scores, lengths = episodes(log.done, log.score, log.length)
+    artifacts.write_scores_csv(out / "scores.csv", scores, lengths)
+    solved = summary["solved_episode"]
+    title = f"jaxddpg seed {args.seed}: " + (f"solved at episode {solved}" if solved else "not solved")
+    artifacts.plot_scores(out / "scores.png", scores, title)
+    artifacts.save_networks(out, jax.tree.map(lambda x: x[0], result.carry.learner))
+    artifacts.atomic_write(out / artifacts.RESULTS, json.dumps(summary, indent=2) + "\n")
+
+    verdict = f"solved in {solved} episodes" if solved else f"not solved (max avg100 {summary['max_avg100']})"
+    print(f"{verdict}; {summary['episodes']} episodes, {summary['env_steps']:,} env steps in "
+          f"{summary['wall_seconds']:.1f} s (compile {summary['compile_seconds']:.1f} s); wrote {out}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
