@@ -14,7 +14,10 @@ class Config:
     """Shared DDPG on Tennis: one actor-critic drives both rackets, one replay buffer.
 
     Defaults are the seed write-up's hyperparameters (batch 512, buffer 1e6, gamma 0.99, lr
-    5e-4 / 1e-3, L2 1e-4, tau 1e-3, OU theta 0.15 sigma 0.2), where the seed states them.
+    critic 1e-3, L2 1e-4, OU theta 0.15) except three that made no run learn on this env:
+    the seed's tau 1e-3, lr_actor 5e-4 and OU sigma 0.2 (with any warm-up) collapsed every
+    run tried to a policy that never touches the ball; tau 2e-2, lr_actor 1e-3 and sigma 0.3,
+    after 5000 uniform-random warm-up steps, learn (README, "Learning").
     """
 
     total_steps: int = 300_000
@@ -27,14 +30,15 @@ class Config:
     """Replay ring-buffer capacity in transitions (one per agent per env step)."""
     gamma: float = 0.99
     """Discount factor."""
-    lr_actor: float = 5e-4
-    """Adam learning rate of the actor."""
+    lr_actor: float = 1e-3
+    """Adam learning rate of the actor (the seed: 5e-4)."""
     lr_critic: float = 1e-3
     """Adam learning rate of the critic."""
     weight_decay: float = 1e-4
     """L2 weight decay of the critic (added to its gradient, as torch Adam's weight_decay)."""
-    tau: float = 1e-3
-    """Soft target update rate: target <- tau * online + (1 - tau) * target, after each update."""
+    tau: float = 2e-2
+    """Soft target update rate, target <- tau * online + (1 - tau) * target after each update
+    (the seed: 1e-3)."""
     grad_clip: float = 1.0
     """Global-norm clip of the critic gradient (the seed clipped the critic); 0 disables it."""
     hidden: tuple[int, ...] = (64, 64)
@@ -45,13 +49,13 @@ class Config:
     """Exploration noise: ou (Ornstein-Uhlenbeck, per agent and per env) or gaussian."""
     ou_theta: float = 0.15
     """OU mean reversion per env step."""
-    ou_sigma: float = 0.2
-    """OU (or Gaussian) noise scale."""
+    ou_sigma: float = 0.3
+    """OU (or Gaussian) noise scale (the seed: 0.2)."""
     noise_decay: float = 1.0
     """Noise scale multiplier per env step (1 keeps it constant)."""
     noise_min: float = 0.0
     """Floor of the decayed noise scale, as a fraction of the initial scale."""
-    learning_starts: int = 1_000
+    learning_starts: int = 5_000
     """Env steps of uniform random actions, filling the buffer, before the first update."""
     updates_per_step: int = 1
     """Gradient updates after each env step (the seed: 1)."""

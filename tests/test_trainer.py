@@ -182,3 +182,27 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
     assert ev.returncode == 0, ev.stderr
     assert (out / "match.gif").read_bytes()[:6] == b"GIF89a"
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 4
+
+
+def test_default_config_learns_to_beat_the_random_policy():
+    """20k env steps (5k of them the random warm-up) of the default config, 4 seeds.
+
+    The random policy averages 0.0156 per episode (tests/test_env.py). Early DDPG runs on
+    Tennis either start rallying or collapse to a racket that never meets the ball (score 0),
+    so this asserts that learning happened in some seeds, visibly: longer rallies and
+    averages several times the random policy's, with Q-values that rose above zero.
+    """
+    c = Config(total_steps=20_000, buffer_size=20_000)
+    carry, log = jax.jit(jax.vmap(make_train(c)))(jax.random.split(jax.random.PRNGKey(0), 4))
+    last100, lengths, q_end = [], [], []
+    for i in range(4):
+        scores, lens = episodes(log.done[i], log.score[i], log.length[i])
+        last100.append(scores[-100:].mean())
+        lengths.append(lens[-100:].mean())
+        q_end.append(float(np.asarray(log.q_mean[i])[-1]))
+    print("last-100 averages", np.round(last100, 3), "lengths", np.round(lengths, 1), "final Q", np.round(q_end, 3))
+    learned = [i for i in range(4) if last100[i] > 3 * 0.0156]
+    assert len(learned) >= 2
+    for i in learned:
+        assert lengths[i] > 25  # an untouched serve lasts 15 steps
+        assert q_end[i] > 0.02
