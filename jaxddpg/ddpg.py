@@ -98,7 +98,7 @@ def update(learner: Learner, batch: Transitions, hyper: Hyper, c: Config):
         return jnp.mean((q - y) ** 2), (q, variables)
 
     (c_loss, (q, c_vars)), grads = jax.value_and_grad(critic_loss, has_aux=True)(learner.critic["params"])
-    norm = optax.global_norm(grads)
+    norm = optax.tree.norm(grads)
     shrink = jnp.where((hyper.grad_clip > 0) & (norm > hyper.grad_clip), hyper.grad_clip / norm, 1.0)
     grads = jax.tree.map(lambda g, p: g * shrink + hyper.weight_decay * p, grads, c_vars["params"])
     c_params, critic_opt = _adam_step(c_vars["params"], learner.critic_opt, grads, hyper.lr_critic)
