@@ -39,9 +39,8 @@ class Args:
     """Show a progress bar."""
 
 
-def summarise(log, seed: int, config: Config, env_steps: int, wall: float, compile_s: float) -> dict:
-    """results.json for one run; ``log`` is one run's StepLog (steps, ...)."""
-    scores, lengths = episodes(log.done, log.score, log.length)
+def summarise(log, scores, seed: int, config: Config, env_steps: int, wall: float, compile_s: float) -> dict:
+    """results.json for one run; ``log`` is one run's StepLog (steps, ...), ``scores`` its episodes'."""
     avg = moving_average(scores) if len(scores) else np.zeros(0)
     updated = np.asarray(log.updated, bool)
     q = np.asarray(log.q_mean)[updated]
@@ -81,9 +80,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     result = run(c, jax.random.PRNGKey(args.seed)[None], stop_when_solved=not args.full_budget, progress=args.progress)
     log = jax.tree.map(lambda x: x[0], result.log)
-    summary = summarise(log, args.seed, c, result.env_steps, result.wall_seconds, result.compile_seconds)
-
     scores, lengths = episodes(log.done, log.score, log.length)
+    summary = summarise(log, scores, args.seed, c, result.env_steps, result.wall_seconds, result.compile_seconds)
     artifacts.write_scores_csv(out / "scores.csv", scores, lengths)
     solved = summary["solved_episode"]
     title = f"jaxddpg seed {args.seed}: " + (f"solved at episode {solved}" if solved else "not solved")
