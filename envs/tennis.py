@@ -47,6 +47,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 with contextlib.redirect_stdout(io.StringIO()):  # mujoco's optional-warp import prints to stdout
@@ -99,7 +100,7 @@ FRAME_SIZE = 8
 STACK = 3
 
 # +1 for agent A, -1 for agent B: each agent sees the court from its own side.
-MIRROR = jnp.array([1.0, -1.0], jnp.float32)
+MIRROR = np.array([1.0, -1.0], np.float32)
 
 
 @struct.dataclass
@@ -302,6 +303,15 @@ def observe(ps: TennisPhysics, ball_velocity_bug: bool = True) -> jax.Array:
     return jnp.stack([racket_u, ps.racket_pos[:, 1], racket_vu, ps.racket_vel[:, 1], ball_u, ball_y, v6, v7], 1)
 
 
+def check_action(action) -> None:
+    """Raises ValueError naming the first NaN, Inf or out-of-range entry of a (2, 2) action."""
+    a = np.asarray(action)
+    for bad, what in ((np.isnan(a), "NaN"), (np.isinf(a), "Inf"), (np.abs(a) > 1.0, "outside [-1, 1]")):
+        if bad.any():
+            agent, dim = (int(i) for i in np.argwhere(bad)[0])
+            raise ValueError(f"Tennis action for agent {'AB'[agent]} ({('move', 'jump')[dim]}) is {float(a[agent, dim])}: {what}")
+
+
 class Tennis(Env):
     """Two rackets keep a ball in play; Brax ``Env`` API.
 
@@ -313,15 +323,20 @@ class Tennis(Env):
 
     Stepping a done state continues from its final physics; use ``envs.AutoReset`` (or call
     ``reset``) to start the next episode.
+
+    ``check_actions=True`` raises (through a host callback, so under jit, vmap and scan too)
+    on an action that holds NaN or Inf or lies outside [-1, 1], naming the entry, instead of
+    cleaning it silently; it costs a host round trip per step, so leave it off for training.
     """
 
-    def __init__(self, ball_velocity_bug: bool = True, max_steps: int = MAX_STEPS):
+    def __init__(self, ball_velocity_bug: bool = True, max_steps: int = MAX_STEPS, check_actions: bool = False):
         if not isinstance(ball_velocity_bug, bool):
             raise TypeError(f"ball_velocity_bug must be a bool, got {ball_velocity_bug!r}")
         if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
             raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
         self.ball_velocity_bug = ball_velocity_bug
         self.max_steps = max_steps
+        self.check_actions = bool(check_actions)
 
     def reset(self, rng: jax.Array) -> State:
         return self.init_state(serve(rng))
@@ -343,6 +358,8 @@ class Tennis(Env):
         action = jnp.asarray(action, jnp.float32)
         if action.shape != (2, self.action_size):
             raise ValueError(f"action must have shape (2, {self.action_size}) per env, got {action.shape}")
+        if self.check_actions:
+            jax.debug.callback(check_action, action)
         action = jnp.clip(jnp.where(jnp.isnan(action), 0.0, action), -1.0, 1.0)
 
         def substep(carry, _):

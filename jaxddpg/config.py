@@ -73,6 +73,11 @@ class Config:
         return dataclasses.replace(self, **changes)
 
 
+SEED_HYPERPARAMETERS = {"lr_actor": 5e-4, "tau": 1e-3, "ou_sigma": 0.2, "norm": "batch", "learning_starts": 256}
+"""The seed write-up's values where the defaults differ: ``Config(**SEED_HYPERPARAMETERS)``.
+It learned once the buffer held one batch (512 transitions: 256 env steps)."""
+
+
 def _fail(field: str, value, why: str):
     raise ValueError(f"Config.{field}={value!r}: {why}")
 

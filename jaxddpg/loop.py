@@ -30,7 +30,8 @@ class Carry:
     env_state: the auto-reset env batch (num_envs); noise: (num_envs, 2, 2);
     recent: (100,) the last episode scores (ring); episodes, step, solved_episode (-1 until
     solved: the 1-based index of the last episode of the first 100-episode window averaging
-    >= 0.5)."""
+    >= 0.5); diverged_step (-1, or the env step whose update first gave a NaN or Inf: the
+    learner is then frozen at its last finite state, so the run cannot spread NaNs)."""
 
     learner: Learner
     replay: replay.Replay
@@ -41,6 +42,11 @@ class Carry:
     episodes: jax.Array
     recent: jax.Array
     solved_episode: jax.Array
+    diverged_step: jax.Array
+
+
+def _finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
 class StepLog(NamedTuple):
@@ -99,6 +105,7 @@ def make_chunks(c: Config) -> Chunks:
             episodes=jnp.int32(0),
             recent=jnp.zeros((WINDOW,), jnp.float32),
             solved_episode=jnp.int32(-1),
+            diverged_step=jnp.int32(-1),
         )
 
     def env_step(carry: Carry, hyper: Hyper) -> tuple[Carry, StepLog]:
@@ -127,11 +134,13 @@ def make_chunks(c: Config) -> Chunks:
             def one(learner, k):
                 return update(learner, replay.sample(buf, k, c.batch_size), hyper, c)
 
-            learner, metrics = jax.lax.scan(one, learner, jax.random.split(k_update, c.updates_per_step))
-            return learner, jax.tree.map(lambda m: m[-1], metrics)
+            new, metrics = jax.lax.scan(one, learner, jax.random.split(k_update, c.updates_per_step))
+            ok = _finite((new, metrics))
+            keep = lambda n, o: jnp.where(ok, n, o)
+            return jax.tree.map(keep, new, learner), jax.tree.map(lambda m: keep(m[-1], 0.0), metrics), ok
 
-        learning = carry.step + 1 >= c.learning_starts
-        learner, metrics = jax.lax.cond(learning, learn, lambda l: (l, zero_metrics), carry.learner)
+        learning = (carry.step + 1 >= c.learning_starts) & (carry.diverged_step < 0)
+        learner, metrics, ok = jax.lax.cond(learning, learn, lambda l: (l, zero_metrics, jnp.bool_(True)), carry.learner)
 
         done = nxt.done
         score = jnp.max(nxt.info["final_returns"], axis=-1)
@@ -146,8 +155,9 @@ def make_chunks(c: Config) -> Chunks:
             episodes=episodes,
             recent=recent,
             solved_episode=solved,
+            diverged_step=jnp.where(ok, carry.diverged_step, carry.step),
         )
-        log = StepLog(done=done > 0, score=score, length=nxt.info["final_steps"], avg100=avg, updated=learning, **metrics)
+        log = StepLog(done=done > 0, score=score, length=nxt.info["final_steps"], avg100=avg, updated=learning & ok, **metrics)
         return new, log
 
     def run(carry: Carry, hyper: Hyper | None, length: int) -> tuple[Carry, StepLog]:

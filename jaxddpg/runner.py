@@ -1,18 +1,28 @@
 """The thin Python loop around the compiled chunks: progress, early stop, timing.
 
 The chunk function is compiled once (its compile time measured apart), then called back to
-back; the logs of all chunks, concatenated, are exactly those of one long scan.
+back; the logs of all chunks, concatenated, are exactly those of one long scan. The runs axis
+is sharded over the devices (``jaxddpg.devices``): runs never exchange data, so each device
+steps its own share with no communication.
 """
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from tqdm.auto import tqdm
 
-from jaxddpg.config import Config
+from jaxddpg import checkpoint as ckpt
+
+from jaxddpg.config import Config, replay_bytes
+from jaxddpg.devices import default_vmap_width, runs_sharding
 from jaxddpg.ddpg import Hyper
 from jaxddpg.loop import Carry, StepLog, make_chunks
 
@@ -26,6 +36,45 @@ class RunResult:
     env_steps: int
     wall_seconds: float
     compile_seconds: float
+    resumed_from: int = 0
+
+
+def to_host(x) -> np.ndarray:
+    """A (possibly multi-host) global array as one numpy array on every process."""
+    if jax.process_count() > 1 and not x.is_fully_addressable:
+        return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+    return np.asarray(x)
+
+
+def available_memory() -> int | None:
+    """Bytes of host memory available now (Linux /proc/meminfo), or None where unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(config: Config, runs: int, available: int | None = None) -> None:
+    """Refuses, before allocating, run sets whose replay buffers would not fit in memory.
+
+    A chunk holds its input and its output state at once, so the need is counted twice."""
+    available = available_memory() if available is None else available
+    need = 2 * runs * replay_bytes(config)
+    if available is not None and need > 0.9 * available:
+        raise MemoryError(
+            f"{runs} runs x buffer_size {config.buffer_size:,} need about {need / 2**30:.1f} GiB for their replay "
+            f"buffers; {available / 2**30:.1f} GiB is available. Lower buffer_size or the number of runs.")
+
+
+def fingerprint(config: Config, keys, hyper: Hyper) -> str:
+    """Identifies a run set (config, keys, hyperparameters) so a checkpoint is only resumed by the same one."""
+    h = hashlib.sha256(json.dumps(dataclasses.asdict(config), sort_keys=True, default=list).encode())
+    for x in jax.tree.leaves((keys, hyper)):
+        h.update(np.ascontiguousarray(np.asarray(x)).tobytes())
+    return h.hexdigest()[:16]
 
 
 def run(
@@ -34,60 +83,122 @@ def run(
     hyper: Hyper | None = None,
     stop_when_solved: bool = True,
     progress: bool = True,
+    checkpoint: Path | None = None,
+    checkpoint_every: int = 1,
+    resume: bool = False,
+    vmap_width: int | None | str = "auto",
 ) -> RunResult:
-    """Trains ``len(keys)`` independent runs (vmapped), chunk by chunk.
+    """Trains ``len(keys)`` independent runs (vmapped, sharded over devices), chunk by chunk.
 
     hyper: None (the config's values for every run) or a Hyper with a leading runs axis.
     Stops after the chunk in which every run has solved, unless ``stop_when_solved`` is False.
+    checkpoint: a file to save the full state to every ``checkpoint_every`` chunks (and on
+    Ctrl-C); with ``resume`` an existing one is loaded first, and the run continues bit for
+    bit as if it had never stopped.
+    vmap_width: how many of a device's runs step together under ``vmap``; the rest go one
+    after another (``lax.map``). None vmaps them all (GPUs); 1 runs them one by one, which
+    on CPU is as fast and gives every run the same numbers whatever the device layout
+    ("auto": 1 on CPU, None elsewhere).
     """
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
+    keys = np.asarray(keys)
     runs = keys.shape[0]
+    check_memory(config, runs)
     chunks = make_chunks(config)
     if hyper is None:
-        hyper = jax.tree.map(lambda x: np.broadcast_to(x, (runs,)), Hyper.from_config(config))
+        hyper = Hyper.from_config(config)
+    hyper = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x, np.float32), (runs,)), hyper)
+    fp = fingerprint(config, keys, hyper)
+    sharding, padded = runs_sharding(runs)
+
+    def to_devices(x: np.ndarray) -> jax.Array:
+        x = np.concatenate([x, np.repeat(x[-1:], padded - runs, axis=0)]) if padded > runs else x
+        return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+
+    keys_d, hyper_d = jax.tree.map(to_devices, (keys, hyper))
     start = time.perf_counter()
-    carry = jax.jit(jax.vmap(chunks.init))(keys)
-    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), (carry, hyper))
+    width = default_vmap_width() if vmap_width == "auto" else vmap_width
+    per_device = lambda fn: jax.shard_map(_over_runs(fn, width), mesh=sharding.mesh, in_specs=sharding.spec, out_specs=sharding.spec, check_vma=False)
+    carry = jax.jit(per_device(chunks.init))(keys_d)
+    done_steps, logs = 0, []
+    if checkpoint is not None and resume and Path(checkpoint).exists():
+        saved, saved_logs, header = ckpt.load(checkpoint, carry, {"fingerprint": fp})
+        carry = jax.tree.map(to_devices, saved)
+        done_steps = header["steps_done"]
+        logs = [StepLog(**saved_logs)] if done_steps else []
+    resumed_from = done_steps
+    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), (carry, hyper_d))
 
     def compiled(length: int):
-        fn = jax.jit(jax.vmap(lambda c, h: chunks.run(c, h, length)), donate_argnums=0)
+        fn = jax.jit(per_device(lambda c, h: chunks.run(c, h, length)), donate_argnums=0)
         return fn.lower(*shapes).compile()
 
-    steps_left = config.total_steps
-    first = min(config.chunk_steps, steps_left)
+    def save(state) -> None:
+        c, ls, steps = state
+        host = jax.tree.map(lambda x: to_host(x)[:runs], c)
+        log = {k: np.concatenate([getattr(l, k) for l in ls], axis=1) for k in StepLog._fields} if ls else {}
+        if jax.process_index() == 0:
+            ckpt.save(checkpoint, host, log, {"fingerprint": fp, "steps_done": steps})
+
     compile_start = time.perf_counter()
-    chunk_fn = {first: compiled(first)}
+    chunk_fn = {}
+    if done_steps < config.total_steps:
+        first = min(config.chunk_steps, config.total_steps - done_steps)
+        chunk_fn[first] = compiled(first)
     compile_seconds = time.perf_counter() - compile_start
 
-    logs, done_steps = [], 0
-    bar = tqdm(total=config.total_steps, unit="step", disable=not progress, dynamic_ncols=True)
-    chunk_start = time.perf_counter()
-    while steps_left > 0:
-        length = min(config.chunk_steps, steps_left)
-        if length not in chunk_fn:  # the last, shorter chunk
-            chunk_fn[length] = compiled(length)
-        carry, log = chunk_fn[length](carry, hyper)
-        log = jax.tree.map(np.asarray, log)
-        logs.append(log)
-        steps_left -= length
-        done_steps += length
-        now = time.perf_counter()
-        solved = np.asarray(carry.solved_episode)
-        bar.update(length)
-        bar.set_postfix(
-            episodes=int(np.asarray(carry.episodes).min()),
-            avg100=f"{float(np.median(log.avg100[:, -1])):.3f}",
-            solved=f"{int((solved >= 0).sum())}/{runs}",
-            steps_s=f"{length * runs / (now - chunk_start):,.0f}",
-        )
-        chunk_start = now
-        if stop_when_solved and np.all(solved >= 0):
-            break
-    bar.close()
-    log = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *logs)
+    state = (carry, logs, done_steps)
+    bar = tqdm(total=config.total_steps, initial=done_steps, unit="step", disable=not progress, dynamic_ncols=True)
+    chunk_start, chunks_run = time.perf_counter(), 0
+    try:
+        while state[2] < config.total_steps and not (stop_when_solved and _all_solved(state[0], runs)):
+            carry, logs, done_steps = state
+            length = min(config.chunk_steps, config.total_steps - done_steps)
+            if length not in chunk_fn:  # the last, shorter chunk
+                chunk_fn[length] = compiled(length)
+            carry, log = chunk_fn[length](carry, hyper_d)
+            log = jax.tree.map(lambda x: to_host(x)[:runs], log)
+            state = (carry, logs + [log], done_steps + length)
+            chunks_run += 1
+            now = time.perf_counter()
+            bar.update(length)
+            bar.set_postfix(
+                episodes=int(to_host(carry.episodes)[:runs].min()),
+                avg100=f"{float(np.median(log.avg100[:, -1])):.3f}",
+                solved=f"{int((to_host(carry.solved_episode)[:runs] >= 0).sum())}/{runs}",
+                steps_s=f"{length * runs / (now - chunk_start):,.0f}",
+            )
+            chunk_start = now
+            if checkpoint is not None and chunks_run % checkpoint_every == 0:
+                save(state)
+    except KeyboardInterrupt:
+        if checkpoint is not None:
+            save(state)
+            print(f"\ninterrupted: state saved to {checkpoint} after {state[2]:,} env steps; resume with the same command and --resume")
+        raise
+    finally:
+        bar.close()
+    carry, logs, done_steps = state
+    if checkpoint is not None and chunks_run % checkpoint_every:
+        save(state)
+    log = StepLog(*(np.concatenate(xs, axis=1) for xs in zip(*logs))) if logs else None
     return RunResult(
-        carry=carry,
+        carry=jax.tree.map(lambda x: x[:runs], carry),
         log=log,
         env_steps=done_steps,
         wall_seconds=time.perf_counter() - start,
         compile_seconds=compile_seconds,
+        resumed_from=resumed_from,
     )
+
+
+def _over_runs(fn, width: int | None):
+    """fn over a leading runs axis: vmapped ``width`` runs at a time (None: all at once)."""
+    if width is None:
+        return jax.vmap(fn)
+    return lambda *args: jax.lax.map(lambda a: fn(*a), args, batch_size=width if width > 1 else None)
+
+
+def _all_solved(carry: Carry, runs: int) -> bool:
+    return bool(np.all(to_host(carry.solved_episode)[:runs] >= 0))

@@ -1,0 +1,262 @@
+"""``python -m jaxddpg.sweep``: a grid of settings x seeds as vmapped runs, sharded over devices.
+
+Traced settings (learning rates, tau, gamma, noise, weight decay, clip) share one compiled
+program; each static setting (hidden widths, batch, buffer, envs, norm) compiles once and runs
+after the previous one. Each run is an independent training with its own seed: nothing is
+averaged across runs. Run seed ``s`` uses ``PRNGKey(s)`` under every setting, so settings are
+compared on the same seeds.
+
+Writes into ``--out``: sweep.json (what was asked), summary.csv (one row per run),
+aggregate.csv (one row per setting), scores.npz, curves.png, solve.png, and with a single
+swept field ``solve_vs_<field>.png``. Interrupted, the same command resumes where it stopped:
+finished groups are kept, the running group continues from its last checkpoint.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import jax
+import numpy as np
+import tyro
+
+from jaxddpg import artifacts, report
+from jaxddpg import checkpoint as ckpt
+from jaxddpg.config import SEED_HYPERPARAMETERS, Config, replay_bytes
+from jaxddpg.ddpg import Hyper
+from jaxddpg.devices import use_cpu_cores
+from jaxddpg.episodes import episodes, moving_average, post_solve_stability, solved_episode
+from jaxddpg.grid import Group, expand, parse_grid
+from jaxddpg.runner import check_memory, run
+
+SPEC = "sweep.json"
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named sweep: config changes from the defaults, a grid, seeds and a budget."""
+
+    about: str
+    seeds: int
+    total_steps: int
+    base: dict = field(default_factory=dict)
+    grid: tuple[str, ...] = ()
+
+
+PRESETS = {
+    "quick": Preset("the default config on 4 seeds for 12k env steps (about 2 minutes on 2 cores)", 4, 12_000),
+    "seed-figure2": Preset("the seed write-up's hyperparameters on 8 seeds (its Figure 2, with spread)", 8, 100_000,
+                           base=SEED_HYPERPARAMETERS),
+    "seed-figure1": Preset("episodes and time to solve against hidden width (the seed's Figure 1, with error bars)",
+                           4, 100_000, grid=("hidden=16x16,32x32,64x64,128x128,256x256",)),
+}
+
+
+@dataclass(frozen=True)
+class Args:
+    """Sweep shared DDPG on Tennis over a grid of settings and seeds."""
+
+    preset: Literal["quick", "seed-figure2", "seed-figure1"] | None = None
+    """A named sweep (its grid, seeds and budget; --grid, --seeds and --total-steps override)."""
+    grid: tyro.conf.UseAppendAction[tuple[str, ...]] = ()
+    """key=v1,v2,... over any config field (repeatable); hidden widths as 64x64."""
+    seeds: int | None = None
+    """Runs per setting (default 4, or the preset's)."""
+    total_steps: int | None = None
+    """Env-step budget per run (default: the preset's, else the config default)."""
+    out: Path | None = None
+    """Output folder (default runs/sweep-<preset or grid>-<time>). Re-running into it resumes."""
+    stop_when_solved: bool = False
+    """Stop a group once all its runs solved (default: every run uses its full budget, so the
+    post-solve stability is measured)."""
+    checkpoint_every: int = 1
+    """Save the running group's full state every this many chunks."""
+    force: bool = False
+    """Start afresh in an --out folder that holds another sweep's files."""
+    progress: bool = True
+    coordinator: str | None = None
+    """host:port of process 0, to run one sweep over several hosts (jax.distributed)."""
+    num_processes: int = 1
+    process_id: int = 0
+
+
+def _spec(args: Args) -> dict:
+    """The whole request, resolved: what a resumed sweep must match."""
+    preset = PRESETS[args.preset] if args.preset else None
+    base = Config().replace(**(preset.base if preset else {}))
+    steps = args.total_steps or (preset.total_steps if preset else base.total_steps)
+    base = base.replace(total_steps=steps)
+    grid_items = list(preset.grid if preset else ()) + list(args.grid)
+    # a --grid key replaces the preset's values for that key
+    by_key = {item.partition("=")[0].strip().replace("-", "_"): item for item in grid_items}
+    grid = parse_grid(list(by_key.values()), base)
+    seeds = args.seeds or (preset.seeds if preset else 4)
+    if seeds < 1:
+        raise ValueError(f"--seeds={seeds}: must be >= 1")
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every={args.checkpoint_every}: must be >= 1")
+    return {"preset": args.preset, "base": artifacts.config_dict(base), "grid": {k: [list(v) if isinstance(v, tuple) else v for v in vs] for k, vs in grid.items()},
+            "seeds": seeds, "stop_when_solved": args.stop_when_solved}
+
+
+def _groups(spec: dict) -> list[Group]:
+    base = artifacts.config_from_dict(spec["base"])
+    grid = {k: [tuple(v) if isinstance(v, list) else v for v in vs] for k, vs in spec["grid"].items()}
+    return expand(grid, base)
+
+
+def _run_group(g: Group, spec: dict, out: Path, args: Args) -> dict:
+    """Trains one group (or resumes it) and returns its per-run results (saved to groups/)."""
+    seeds = spec["seeds"]
+    done_file = out / "groups" / f"g{g.index}.npz"
+    if done_file.exists():
+        with np.load(done_file, allow_pickle=False) as z:
+            return json.loads(z["rows"].tobytes().decode()) | {"scores": [z[f"scores{i}"] for i in range(int(z["runs"]))]}
+    keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for _ in g.settings for s in range(seeds)])
+    base = Hyper.from_config(g.config)
+    hyper = jax.tree.map(
+        lambda *xs: np.asarray(xs, np.float32),
+        *[base.replace(**{k: np.float32(v) for k, v in s.items()}) for s in g.settings for _ in range(seeds)],
+    )
+    label = ", ".join(f"{k}={v}" for k, v in rows_format(g.static).items()) or "default"
+    print(f"group {g.index + 1}: {label}: {len(g.settings)} setting(s) x {seeds} seeds = {len(keys)} runs")
+    result = run(g.config, keys, hyper, stop_when_solved=spec["stop_when_solved"], progress=args.progress,
+                 checkpoint=out / "groups" / f"g{g.index}.ckpt.npz", checkpoint_every=args.checkpoint_every, resume=True)
+    rows, scores = [], []
+    diverged = np.asarray(result.carry.diverged_step)
+    for i in range(len(keys)):
+        setting = g.settings[i // seeds]
+        s, _ = episodes(result.log.done[i], result.log.score[i], result.log.length[i])
+        solved = solved_episode(s)
+        ends = np.nonzero(result.log.done[i].any(-1))[0]
+        # wall-clock of this group when the run solved: the runs share the machine
+        at = None if solved is None else result.wall_seconds * (ends[np.searchsorted(np.cumsum(result.log.done[i].sum(-1))[ends], solved)] + 1) / result.env_steps
+        avg = moving_average(s) if len(s) else np.zeros(1)
+        rows.append({
+            **rows_format(g.static | setting),
+            "seed": i % seeds,
+            "solved_episode": solved,
+            "episodes": int(len(s)),
+            "final_avg100": round(float(avg[-1]), 4),
+            "max_avg100": round(float(avg.max()), 4),
+            "post_solve_stability": post_solve_stability(s),
+            "env_steps": result.env_steps,
+            "wall_seconds": round(result.wall_seconds, 2),
+            "compile_seconds": round(result.compile_seconds, 2),
+            "seconds_to_solve": None if at is None else round(float(at), 2),
+            "diverged_step": int(diverged[i]) if diverged[i] >= 0 else None,
+        })
+        scores.append(s.astype(np.float32))
+    if jax.process_index() == 0:
+        buf = _npz(rows=np.frombuffer(json.dumps({"rows": rows}).encode(), np.uint8), runs=np.int64(len(rows)),
+                   **{f"scores{i}": s for i, s in enumerate(scores)})
+        artifacts.atomic_write(done_file, buf)
+        for p in (out / "groups" / f"g{g.index}.ckpt.npz", ckpt.previous(out / "groups" / f"g{g.index}.ckpt.npz")):
+            p.unlink(missing_ok=True)
+    return {"rows": rows, "scores": scores}
+
+
+def rows_format(values: dict) -> dict:
+    """Grid values as they appear in tables: hidden widths as 64x64."""
+    return {k: "x".join(map(str, v)) if isinstance(v, tuple) else v for k, v in values.items()}
+
+
+def _npz(**arrays) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _prepare(out: Path, spec: dict, force: bool) -> bool:
+    """Creates ``out``; True when it resumes the same sweep. Another sweep's folder needs --force."""
+    if (out / SPEC).is_file() and not force:
+        if json.loads((out / SPEC).read_text()) != spec:
+            raise FileExistsError(f"--out {out} holds a different sweep ({SPEC} differs); choose another folder or pass --force")
+        return True
+    if out.exists() and any(out.iterdir()) and not force:
+        raise FileExistsError(f"--out {out} already holds files that are not a sweep; choose another folder or pass --force")
+    out.mkdir(parents=True, exist_ok=True)
+    if force:
+        for p in (out / "groups").glob("g*.npz") if (out / "groups").exists() else ():
+            p.unlink()
+    (out / "groups").mkdir(exist_ok=True)
+    if jax.process_index() == 0:
+        artifacts.atomic_write(out / SPEC, json.dumps(spec, indent=2))
+    return False
+
+
+def sweep(args: Args) -> list[dict]:
+    """Runs (or resumes) the sweep ``args`` describes; returns the aggregate table."""
+    spec = _spec(args)
+    groups = _groups(spec)
+    for g in groups:  # all of them before the first one allocates anything
+        check_memory(g.config, spec["seeds"] * len(g.settings))
+    name = args.preset or ("-".join(spec["grid"]) or "default")
+    out = args.out or Path("runs") / f"sweep-{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    resumed = _prepare(Path(out), spec, args.force)
+    runs = sum(len(g.settings) for g in groups) * spec["seeds"]
+    print(f"jaxddpg.sweep{' (resumed)' if resumed else ''}: {runs} runs in {len(groups)} compiled group(s), "
+          f"{spec['base']['total_steps']:,} env steps each, on {jax.device_count()} {jax.devices()[0].platform} device(s) -> {out}")
+    rows, scores = [], []
+    for g in groups:
+        r = _run_group(g, spec, Path(out), args)
+        rows += r["rows"]
+        scores += r["scores"]
+    swept = [k for k, values in spec["grid"].items() if len(values) > 1]  # single values just set the config
+    table = report.aggregate(rows, swept)
+    if jax.process_index() == 0:
+        _write_outputs(Path(out), rows, scores, table, swept)
+    print(f"\n{len(groups)} compile(s); {runs} runs")
+    print(report.text_table(table, swept + ["runs", "solved", "median_episodes", "q25_episodes", "q75_episodes",
+                                            "median_seconds", "median_final_avg100", "diverged"]))
+    for r in rows:
+        if r["diverged_step"] is not None:
+            print(f"diverged: {', '.join(f'{k}={r[k]}' for k in swept)} seed {r['seed']} at env step {r['diverged_step']}")
+    print(f"wrote {out}")
+    return table
+
+
+def _write_outputs(out: Path, rows, scores, table, swept) -> None:
+    report.write_csv(out / "summary.csv", rows)
+    report.write_csv(out / "aggregate.csv", table)
+    n = max((len(s) for s in scores), default=0)
+    padded = np.full((len(scores), n), np.nan, np.float32)
+    for i, s in enumerate(scores):
+        padded[i, : len(s)] = s
+    artifacts.atomic_write(out / "scores.npz", _npz(scores=padded, episodes=np.array([len(s) for s in scores]),
+                                                      seed=np.array([r["seed"] for r in rows])))
+    label = lambda r: ", ".join(f"{k}={r[k]}" for k in swept) or "default"
+    labels = list(dict.fromkeys(label(r) for r in rows))
+    by_label = {lb: [s for r, s in zip(rows, scores) if label(r) == lb] for lb in labels}
+    solved = {lb: [r["solved_episode"] for r in rows if label(r) == lb] for lb in labels}
+    report.plot_curves(out / "curves.png", labels, by_label)
+    report.plot_solve_distribution(out / "solve.png", labels, solved)
+    if len(swept) == 1:
+        report.plot_against(out / f"solve_vs_{swept[0]}.png", swept[0], table)
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    args = tyro.cli(Args, args=argv)
+    if args.coordinator:
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    else:
+        use_cpu_cores()
+    try:
+        return sweep(args)
+    except (ValueError, FileExistsError, MemoryError, ckpt.CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2)
+    except KeyboardInterrupt:
+        print("interrupted; run the same command again to resume", file=sys.stderr)
+        raise SystemExit(130)
+
+
+if __name__ == "__main__":
+    main()

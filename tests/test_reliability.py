@@ -1,0 +1,129 @@
+"""Reliability: same seed same numbers, checkpoints that survive a kill and refuse damage,
+contained divergence, and clear errors for bad input (actions, memory, checkpoints)."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs.tennis import Tennis
+from jaxddpg import checkpoint as ckpt
+from jaxddpg.config import Config
+from jaxddpg.ddpg import Hyper
+from jaxddpg.loop import make_chunks
+from jaxddpg.runner import check_memory, run
+
+TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100)
+
+
+def test_same_config_and_seed_give_bit_identical_runs():
+    keys = jax.random.split(jax.random.PRNGKey(11), 2)
+    a = run(TINY, keys, progress=False, stop_when_solved=False)
+    b = run(TINY, keys, progress=False, stop_when_solved=False)
+    chex.assert_trees_all_equal(a.log, b.log)
+    chex.assert_trees_all_equal(jax.tree.map(np.asarray, a.carry.learner), jax.tree.map(np.asarray, b.carry.learner))
+
+
+def _carry_after(c, steps, runs=2):
+    chunks = make_chunks(c)
+    carry = jax.jit(jax.vmap(chunks.init))(jax.random.split(jax.random.PRNGKey(0), runs))
+    return jax.jit(jax.vmap(lambda x: chunks.run(x, None, steps)))(carry)
+
+
+def test_checkpoint_round_trip_keeps_the_previous_and_refuses_damage(tmp_path):
+    carry, log = _carry_after(TINY, 150)
+    path = tmp_path / "state.npz"
+    ckpt.save(path, carry, {"score": np.asarray(log.score)}, {"fingerprint": "abc", "steps_done": 150})
+    loaded, logs, header = ckpt.load(path, carry, {"fingerprint": "abc"})
+    chex.assert_trees_all_equal(loaded, jax.tree.map(np.asarray, carry))
+    np.testing.assert_array_equal(logs["score"], log.score)
+    assert header["steps_done"] == 150 and header["replay_rows"] == 300  # 150 steps x 2 agents
+    assert path.stat().st_size < 2 * 2048 * 53 * 4  # only the filled rows of two buffers are stored
+    ckpt.save(path, carry, {}, {"fingerprint": "abc", "steps_done": 150})
+    assert ckpt.previous(path).exists()  # the last good one is kept
+
+    with pytest.raises(ckpt.CheckpointError, match="different run: its fingerprint"):
+        ckpt.load(path, carry, {"fingerprint": "xyz"})
+    other, _ = _carry_after(TINY.replace(hidden=(8, 8)), 1)
+    with pytest.raises(ckpt.CheckpointError, match="array where this config needs"):
+        ckpt.load(path, other, {"fingerprint": "abc"})
+    data = path.read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ckpt.CheckpointError, match="truncated"):
+        ckpt.load(tmp_path / "cut.npz", carry, {})
+    flipped = bytearray(data)
+    flipped[len(data) // 3] ^= 0xFF
+    (tmp_path / "flip.npz").write_bytes(bytes(flipped))
+    with pytest.raises(ckpt.CheckpointError, match="corrupted"):
+        ckpt.load(tmp_path / "flip.npz", carry, {})
+
+
+TRAIN = [sys.executable, "-m", "jaxddpg.train", "--total-steps", "3000", "--chunk-steps", "250", "--learning-starts", "200",
+         "--buffer-size", "8192", "--batch-size", "64", "--hidden", "16", "16", "--full-budget", "--no-progress", "--seed", "3"]
+TIMING = ("wall_seconds", "compile_seconds", "env_steps_per_second", "resumed_from_step")
+
+
+def test_a_killed_training_resumes_to_the_uninterrupted_result_bit_for_bit(tmp_path):
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    done = subprocess.run(TRAIN + ["--out", str(whole)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    proc = subprocess.Popen(TRAIN + ["--out", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while not (cut / "checkpoint.npz").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL and not (cut / "results.json").exists()
+    again = subprocess.run([sys.executable, "-m", "jaxddpg.train", "--resume", str(cut), "--no-progress"],
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    a, b = (json.loads((d / "results.json").read_text()) for d in (whole, cut))
+    assert b["resumed_from_step"] > 0
+    assert {k: v for k, v in a.items() if k not in TIMING} == {k: v for k, v in b.items() if k not in TIMING}
+    for name in ("scores.csv", "actor.msgpack", "critic.msgpack"):
+        assert (whole / name).read_bytes() == (cut / name).read_bytes(), name
+    assert not (cut / "checkpoint.npz").exists()  # superseded by the results
+    # A finished run is not resumed again, and a folder that is not a run is refused.
+    for target, message in ((cut, "already finished"), (tmp_path, "not a folder")):
+        bad = subprocess.run([sys.executable, "-m", "jaxddpg.train", "--resume", str(target)], capture_output=True, text=True, timeout=120)
+        assert bad.returncode == 2 and message in bad.stderr
+
+
+def test_a_diverging_run_is_frozen_and_flagged_without_touching_the_others():
+    keys = jax.random.split(jax.random.PRNGKey(2), 2)
+    base = Hyper.from_config(TINY)
+    hyper = jax.tree.map(lambda *x: jnp.stack(x), base, base.replace(lr_critic=jnp.float32(jnp.nan)))
+    r = run(TINY, keys, hyper, progress=False, stop_when_solved=False)
+    assert int(r.carry.diverged_step[0]) == -1
+    assert int(r.carry.diverged_step[1]) == TINY.learning_starts - 1  # its very first update
+    init = jax.jit(jax.vmap(make_chunks(TINY).init))(keys)
+    frozen = jax.tree.map(lambda x: x[1], (r.carry.learner.actor, r.carry.learner.critic))
+    chex.assert_trees_all_equal(frozen, jax.tree.map(lambda x: x[1], (init.learner.actor, init.learner.critic)))
+    assert np.all(np.isfinite(r.log.critic_loss)) and not r.log.updated[1].any()
+    alone = run(TINY, keys[:1], progress=False, stop_when_solved=False)
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[:1], r.log), alone.log)
+
+
+def test_oversized_replay_is_refused_before_allocating():
+    with pytest.raises(MemoryError, match=r"64 runs x buffer_size 1,000,000 need about 25\.3 GiB"):
+        check_memory(Config(), 64, available=24 * 2**30)
+    check_memory(Config(), 8, available=24 * 2**30)  # 3.2 GiB fits
+
+
+@pytest.mark.parametrize("action, message", [([[0.0, jnp.nan], [0.0, 0.0]], "agent A \\(jump\\) is nan: NaN"),
+                                             ([[0.0, 0.0], [-jnp.inf, 0.0]], "agent B \\(move\\) is -inf: Inf"),
+                                             ([[0.0, 0.0], [0.0, 1.5]], "agent B \\(jump\\) is 1.5: outside")])
+def test_checked_env_names_a_bad_action_even_under_jit(action, message):
+    env = Tennis(check_actions=True)
+    step = jax.jit(env.step)
+    state = env.reset(jax.random.PRNGKey(0))
+    step(state, jnp.zeros((2, 2))).obs.block_until_ready()
+    with pytest.raises(Exception, match=message):
+        step(state, jnp.array(action)).obs.block_until_ready()

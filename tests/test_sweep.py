@@ -1,0 +1,112 @@
+"""The sweep: grid parsing and grouping, outputs, resuming, and sharded == unsharded runs."""
+import csv
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from jaxddpg.config import Config
+from jaxddpg.grid import expand, parse_grid
+from jaxddpg.sweep import Args, sweep
+
+BASE = Config(buffer_size=2048)
+SMALL = ("buffer_size=2048", "batch_size=64", "learning_starts=100", "chunk_steps=100")
+
+
+@pytest.mark.parametrize(
+    "items, message",
+    [(["lr=1e-3"], "unknown config field 'lr'"), (["tau=abc"], "cannot read 'abc'"),
+     (["lr_actor=1e-3,-1"], r"Config\.lr_actor=-1"), (["tau"], "expected key=value"),
+     (["hidden=64x0"], r"Config\.hidden="), (["tau=0.1", "tau=0.2"], "given twice"),
+     (["batch_size=4096"], r"Config\.batch_size=4096"), (["norm=group"], r"Config\.norm='group'"),
+     (["total_steps=2.5"], "expected an integer"), (["tau=0.1,0.1"], "repeated value")],
+)
+def test_bad_grids_are_refused_with_the_reason(items, message):
+    with pytest.raises(ValueError, match=message):
+        parse_grid(items, BASE)
+
+
+def test_static_fields_make_groups_and_traced_fields_share_one():
+    grid = parse_grid(["tau=0.01,0.02", "hidden=16x16,32x32", "lr-actor=1e-3,5e-4", "batch_size=64"], BASE)
+    assert grid["hidden"] == [(16, 16), (32, 32)] and grid["lr_actor"] == [1e-3, 5e-4]
+    groups = expand(grid, BASE)
+    assert [g.static for g in groups] == [{"hidden": (16, 16), "batch_size": 64}, {"hidden": (32, 32), "batch_size": 64}]
+    assert all(len(g.settings) == 4 for g in groups)  # tau x lr_actor, vmapped in one program
+    assert groups[1].config.hidden == (32, 32) and groups[1].config.batch_size == 64
+
+
+def test_cli_refuses_a_bad_grid_before_compiling(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "jaxddpg.sweep", "--grid", "learning_rate=1", "--out", str(tmp_path / "s")],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "unknown config field 'learning_rate'" in done.stderr
+    assert not (tmp_path / "s").exists()
+
+
+def _results(path):
+    """summary.csv without its clock columns (the runs' numbers must match; their timing won't)."""
+    rows = list(csv.DictReader(path.open()))
+    return [{k: v for k, v in r.items() if "seconds" not in k} for r in rows]
+
+
+def test_sweep_writes_its_outputs_and_resumes_to_the_same_results(tmp_path):
+    out = tmp_path / "sweep"
+    args = Args(grid=SMALL + ("tau=0.01,0.02", "hidden=8x8,16x16"), seeds=2, total_steps=300, out=out, progress=False)
+    table = sweep(args)
+    for name in ("sweep.json", "summary.csv", "aggregate.csv", "scores.npz", "curves.png", "solve.png"):
+        assert (out / name).stat().st_size > 0, name
+    rows = (out / "summary.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 2 * 2 and rows[0].startswith("buffer_size,batch_size,learning_starts,chunk_steps,hidden,tau,seed")
+    assert len(table) == 4 and all(r["runs"] == 2 for r in table)
+    with np.load(out / "scores.npz") as z:
+        assert z["scores"].shape[0] == 8 and np.all(z["episodes"] > 5)
+    first = _results(out / "summary.csv")
+    # Lose the second group (as if killed while it ran): the same command redoes only that one.
+    (out / "groups" / "g1.npz").unlink()
+    (out / "summary.csv").unlink()
+    sweep(args)
+    assert _results(out / "summary.csv") == first
+    # Another sweep into the same folder is refused.
+    with pytest.raises(FileExistsError, match="different sweep"):
+        sweep(Args(grid=SMALL + ("tau=0.05",), seeds=2, total_steps=300, out=out, progress=False))
+
+
+SHARDED = textwrap.dedent("""
+    import sys
+    from jaxddpg.devices import use_cpu_cores
+    use_cpu_cores(int(sys.argv[1]))
+    import jax, numpy as np
+    from jaxddpg.config import Config
+    from jaxddpg.runner import run
+    c = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=150)
+    r = run(c, jax.random.split(jax.random.PRNGKey(5), 3), progress=False)
+    assert jax.device_count() == int(sys.argv[1])
+    np.savez(sys.argv[2], critic_loss=r.log.critic_loss, score=r.log.score, done=r.log.done,
+             kernel=np.asarray(r.carry.learner.actor["params"]["Dense_0"]["kernel"]))
+""")
+
+
+def test_a_sharded_run_set_equals_the_unsharded_one(tmp_path):
+    """3 runs over 4 devices (padded to 4, one per device) against the same 3 runs on 1 device."""
+    results = {}
+    for devices in (4, 1):
+        path = tmp_path / f"d{devices}.npz"
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
+        done = subprocess.run([sys.executable, "-c", SHARDED, str(devices), str(path)], capture_output=True, text=True, timeout=300, env=env)
+        assert done.returncode == 0, done.stderr
+        with np.load(path) as z:
+            results[devices] = {k: z[k] for k in z.files}
+    assert results[4]["critic_loss"].shape == (3, 300)
+    for k in results[1]:
+        np.testing.assert_array_equal(results[4][k], results[1][k], err_msg=k)
+    assert not np.array_equal(results[1]["kernel"][0], results[1]["kernel"][1])  # the runs are distinct
+
+
+def test_json_spec_records_the_resolved_grid(tmp_path):
+    out = tmp_path / "q"
+    sweep(Args(grid=SMALL + ("gamma=0.9,0.99",), seeds=1, total_steps=100, out=out, progress=False))
+    spec = json.loads((out / "sweep.json").read_text())
+    assert spec["grid"]["gamma"] == [0.9, 0.99] and spec["base"]["total_steps"] == 100 and spec["seeds"] == 1
