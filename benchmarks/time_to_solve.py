@@ -1,58 +1,76 @@
-"""Episodes (and wall-clock) to solve Tennis over many seeds: median, IQR, solve rate, plot.
+"""Episodes and wall-clock to solve Tennis over many seeds: median, IQR, solve rate, plot.
 
-Runs --seeds independent trainings of the default config (vmapped --group at a time), each
-up to --total-steps env steps or until solved, and reports the distribution of the solve
-episode. Wall-clock per seed is the group's wall time (compile included) divided by its size.
-Writes benchmarks/results/time_to_solve.json and time_to_solve.png.
+Trains --seeds independent runs of the default config, --group at a time (default: one per
+XLA device, i.e. per core, so each run has a core to itself, as a lone
+``python -m jaxddpg.train`` would), each until solved or --total-steps. A run's time to
+solve is its group's compile time plus the training time up to the env step at which it
+solved. Unsolved runs count as +inf in the median and quartiles. Writes
+benchmarks/results/time_to_solve.json and time_to_solve.png.
 
-    python -m benchmarks.time_to_solve [--seeds 8] [--group 1] [--total-steps 300000]
+    python -m benchmarks.time_to_solve [--seeds 8] [--total-steps 100000]
 """
 from __future__ import annotations
 
 import argparse
 
-import jax
-import numpy as np
+from jaxddpg.devices import use_cpu_cores
 
-from benchmarks.common import RESULTS, table, write
-from jaxddpg import Config
-from jaxddpg.episodes import episodes, moving_average, solved_episode
-from jaxddpg.runner import run
+use_cpu_cores()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from benchmarks.common import RESULTS, table, write  # noqa: E402
+from jaxddpg import Config  # noqa: E402
+from jaxddpg.artifacts import config_dict  # noqa: E402
+from jaxddpg.episodes import episodes, moving_average, solved_episode  # noqa: E402
+from jaxddpg.report import censored_quantiles  # noqa: E402
+from jaxddpg.runner import run  # noqa: E402
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=8)
-    parser.add_argument("--group", type=int, default=1, help="seeds vmapped together")
-    parser.add_argument("--total-steps", type=int, default=300_000)
+    parser.add_argument("--group", type=int, default=None, help="runs trained together (default: the device count)")
+    parser.add_argument("--total-steps", type=int, default=100_000)
     parser.add_argument("--max-episodes", type=int, default=2000, help="a solve later than this counts as a failure")
     args = parser.parse_args()
+    group = args.group or jax.device_count()
 
     config = Config(total_steps=args.total_steps)
     records, curves = [], []
-    for start in range(0, args.seeds, args.group):
-        seeds = list(range(start, min(start + args.group, args.seeds)))
-        keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
-        result = run(config, keys, progress=True)
+    for start in range(0, args.seeds, group):
+        seeds = list(range(start, min(start + group, args.seeds)))
+        result = run(config, np.stack([jax.random.PRNGKey(s) for s in seeds]), progress=True)
+        loop_seconds = result.wall_seconds - result.compile_seconds
         for i, seed in enumerate(seeds):
-            scores, _ = episodes(result.log.done[i], result.log.score[i], result.log.length[i])
+            done = result.log.done[i]
+            scores, _ = episodes(done, result.log.score[i], result.log.length[i])
             solved = solved_episode(scores)
-            records.append({"seed": seed, "solved_episode": solved if solved and solved <= args.max_episodes else None,
-                            "episodes": int(len(scores)), "wall_seconds_per_seed": result.wall_seconds / len(seeds),
-                            "compile_seconds": result.compile_seconds})
+            if solved is not None and solved > args.max_episodes:
+                solved = None
+            step = None if solved is None else int(np.searchsorted(np.cumsum(done.sum(-1)), solved)) + 1
+            records.append({
+                "seed": seed, "solved_episode": solved, "episodes": int(len(scores)), "solve_env_step": step,
+                "seconds_to_solve": None if step is None else result.compile_seconds + loop_seconds * step / result.env_steps,
+                "compile_seconds": result.compile_seconds, "group_env_steps": result.env_steps,
+            })
             curves.append(moving_average(scores))
-    solved = np.array([r["solved_episode"] for r in records if r["solved_episode"] is not None], float)
-    walls = np.array([r["wall_seconds_per_seed"] for r in records if r["solved_episode"] is not None], float)
+    eps = censored_quantiles([r["solved_episode"] for r in records])
+    secs = censored_quantiles([r["seconds_to_solve"] for r in records])
     summary = {
-        "seeds": args.seeds, "solve_rate": len(solved) / args.seeds,
-        "median_episodes": float(np.median(solved)) if len(solved) else None,
-        "iqr_episodes": [float(np.percentile(solved, 25)), float(np.percentile(solved, 75))] if len(solved) else None,
-        "median_wall_seconds": float(np.median(walls)) if len(walls) else None,
+        "seeds": args.seeds, "solved": sum(r["solved_episode"] is not None for r in records),
+        "median_episodes": eps["median"], "iqr_episodes": [eps["q25"], eps["q75"]],
+        "median_seconds_to_solve": secs["median"], "iqr_seconds_to_solve": [secs["q25"], secs["q75"]],
+        "median_solve_env_step": censored_quantiles([r["solve_env_step"] for r in records])["median"],
     }
-    write("time_to_solve", {"config": {"total_steps": args.total_steps, "group": args.group}, "summary": summary, "runs": records})
+    write("time_to_solve", {"config": config_dict(config), "group": group, "max_episodes": args.max_episodes,
+                            "summary": summary, "runs": records})
     _plot(curves, records)
-    print(table(["seed", "solved at episode", "episodes run", "wall s"],
-                [[r["seed"], r["solved_episode"], r["episodes"], f"{r['wall_seconds_per_seed']:.0f}"] for r in records]))
+    fmt = lambda v: "-" if v is None else f"{v:.0f}"
+    print(table(["seed", "solved at episode", "env step", "seconds to solve", "episodes run"],
+                [[r["seed"], fmt(r["solved_episode"]), fmt(r["solve_env_step"]), fmt(r["seconds_to_solve"]), r["episodes"]]
+                 for r in records]))
     print(summary)
 
 
@@ -68,7 +86,7 @@ def _plot(curves, records) -> None:
     ax.axhline(0.5, color="k", ls="--", lw=1)
     ax.set_xlabel("episode")
     ax.set_ylabel("100-episode average score")
-    ax.set_title("jaxddpg default config: time to solve")
+    ax.set_title("jaxddpg default config: episodes to solve, per seed")
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     RESULTS.mkdir(parents=True, exist_ok=True)

@@ -13,11 +13,14 @@ NOISES = ("ou", "gaussian")
 class Config:
     """Shared DDPG on Tennis: one actor-critic drives both rackets, one replay buffer.
 
-    Defaults are the seed write-up's hyperparameters (batch 512, buffer 1e6, gamma 0.99, lr
-    critic 1e-3, L2 1e-4, OU theta 0.15) except three that made no run learn on this env:
-    the seed's tau 1e-3, lr_actor 5e-4 and OU sigma 0.2 (with any warm-up) collapsed every
-    run tried to a policy that never touches the ball; tau 2e-2, lr_actor 1e-3 and sigma 0.3,
-    after 5000 uniform-random warm-up steps, learn (README, "Learning").
+    Defaults keep the seed write-up's batch 512, buffer 1e6, gamma 0.99, lr critic 1e-3, OU
+    theta 0.15, 64-64 networks with batch norm and one update per env step. They change what
+    kept runs here from solving (README, "Learning"; ``SEED_HYPERPARAMETERS`` has the seed's):
+    no L2 weight decay (the seed's 1e-4 collapsed most runs), OU noise decaying from sigma 0.3
+    by 0.9999 per env step to a floor of 5% (constant noise capped the average near 0.2),
+    tau 2e-2 and lr actor 1e-3 (picked while the seed's full set, weight decay included,
+    collapsed; the seed's tau and lr without its weight decay are untested), and 1000
+    uniform-random warm-up steps.
     """
 
     total_steps: int = 300_000
@@ -34,8 +37,9 @@ class Config:
     """Adam learning rate of the actor (the seed: 5e-4)."""
     lr_critic: float = 1e-3
     """Adam learning rate of the critic."""
-    weight_decay: float = 1e-4
-    """L2 weight decay of the critic (added to its gradient, as torch Adam's weight_decay)."""
+    weight_decay: float = 0.0
+    """L2 weight decay of the critic, added to its gradient as torch Adam's weight_decay does
+    (the seed: 1e-4, which made most runs here collapse to a racket that never touches the ball)."""
     tau: float = 2e-2
     """Soft target update rate, target <- tau * online + (1 - tau) * target after each update
     (the seed: 1e-3)."""
@@ -43,7 +47,7 @@ class Config:
     """Global-norm clip of the critic gradient (the seed clipped the critic); 0 disables it."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden-layer widths of both the actor and the critic."""
-    norm: str = "none"
+    norm: str = "batch"
     """Normalisation after the first hidden layer: none, layer, or batch (the seed's choice)."""
     noise: str = "ou"
     """Exploration noise: ou (Ornstein-Uhlenbeck, per agent and per env) or gaussian."""
@@ -51,11 +55,12 @@ class Config:
     """OU mean reversion per env step."""
     ou_sigma: float = 0.3
     """OU (or Gaussian) noise scale (the seed: 0.2)."""
-    noise_decay: float = 1.0
-    """Noise scale multiplier per env step (1 keeps it constant)."""
-    noise_min: float = 0.0
+    noise_decay: float = 0.9999
+    """Noise scale multiplier per env step (1 keeps it constant); 0.9999 leaves 37% of the
+    noise after 10k env steps and reaches the floor after 30k."""
+    noise_min: float = 0.05
     """Floor of the decayed noise scale, as a fraction of the initial scale."""
-    learning_starts: int = 5_000
+    learning_starts: int = 1_000
     """Env steps of uniform random actions, filling the buffer, before the first update."""
     updates_per_step: int = 1
     """Gradient updates after each env step (the seed: 1)."""
@@ -73,7 +78,8 @@ class Config:
         return dataclasses.replace(self, **changes)
 
 
-SEED_HYPERPARAMETERS = {"lr_actor": 5e-4, "tau": 1e-3, "ou_sigma": 0.2, "norm": "batch", "learning_starts": 256}
+SEED_HYPERPARAMETERS = {"lr_actor": 5e-4, "tau": 1e-3, "ou_sigma": 0.2, "weight_decay": 1e-4, "noise_decay": 1.0,
+                        "noise_min": 0.0, "learning_starts": 256}
 """The seed write-up's values where the defaults differ: ``Config(**SEED_HYPERPARAMETERS)``.
 It learned once the buffer held one batch (512 transitions: 256 env steps)."""
 

@@ -19,7 +19,8 @@ from jaxddpg.episodes import moving_average
 def censored_quantiles(solved: list[int | None]) -> dict:
     """Median and quartiles of episodes to solve, unsolved runs counted as +inf."""
     x = np.array([np.inf if s is None else s for s in solved], float)
-    q = {name: float(np.quantile(x, p, method="lower")) for name, p in (("q25", 0.25), ("median", 0.5), ("q75", 0.75))}
+    with np.errstate(invalid="ignore"):  # inf - inf while interpolating between two unsolved runs
+        q = {name: float(np.quantile(x, p)) for name, p in (("q25", 0.25), ("median", 0.5), ("q75", 0.75))}
     return {k: (None if not np.isfinite(v) else v) for k, v in q.items()}
 
 

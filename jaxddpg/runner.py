@@ -29,13 +29,16 @@ from jaxddpg.loop import Carry, StepLog, make_chunks
 
 @dataclass
 class RunResult:
-    """carry: the final state (leading runs axis); log: StepLog of numpy arrays (runs, steps, ...)."""
+    """carry: the final state (leading runs axis, on the devices); log: StepLog of numpy arrays
+    (runs, steps, ...); solved_episode, diverged_step: (runs,) numpy, -1 where not."""
 
     carry: Carry
     log: StepLog
     env_steps: int
     wall_seconds: float
     compile_seconds: float
+    solved_episode: np.ndarray
+    diverged_step: np.ndarray
     resumed_from: int = 0
 
 
@@ -189,6 +192,8 @@ def run(
         env_steps=done_steps,
         wall_seconds=time.perf_counter() - start,
         compile_seconds=compile_seconds,
+        solved_episode=to_host(carry.solved_episode)[:runs],
+        diverged_step=to_host(carry.diverged_step)[:runs],
         resumed_from=resumed_from,
     )
 

@@ -24,6 +24,7 @@ from typing import Literal
 import jax
 import numpy as np
 import tyro
+from jax.experimental import multihost_utils
 
 from jaxddpg import artifacts, report
 from jaxddpg import checkpoint as ckpt
@@ -114,7 +115,10 @@ def _run_group(g: Group, spec: dict, out: Path, args: Args) -> dict:
     """Trains one group (or resumes it) and returns its per-run results (saved to groups/)."""
     seeds = spec["seeds"]
     done_file = out / "groups" / f"g{g.index}.npz"
-    if done_file.exists():
+    if _from_process_0(int(done_file.exists())):
+        if not done_file.exists():
+            raise FileNotFoundError(f"{done_file}: process 0 has it but this process does not; resuming a sweep "
+                                    "over several hosts needs --out on a filesystem they share")
         with np.load(done_file, allow_pickle=False) as z:
             return json.loads(z["rows"].tobytes().decode()) | {"scores": [z[f"scores{i}"] for i in range(int(z["runs"]))]}
     keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for _ in g.settings for s in range(seeds)])
@@ -128,7 +132,7 @@ def _run_group(g: Group, spec: dict, out: Path, args: Args) -> dict:
     result = run(g.config, keys, hyper, stop_when_solved=spec["stop_when_solved"], progress=args.progress,
                  checkpoint=out / "groups" / f"g{g.index}.ckpt.npz", checkpoint_every=args.checkpoint_every, resume=True)
     rows, scores = [], []
-    diverged = np.asarray(result.carry.diverged_step)
+    diverged = result.diverged_step
     for i in range(len(keys)):
         setting = g.settings[i // seeds]
         s, _ = episodes(result.log.done[i], result.log.score[i], result.log.length[i])
@@ -175,7 +179,28 @@ def _npz(**arrays) -> bytes:
 
 
 def _prepare(out: Path, spec: dict, force: bool) -> bool:
-    """Creates ``out``; True when it resumes the same sweep. Another sweep's folder needs --force."""
+    """Creates ``out``; True when it resumes the same sweep. Another sweep's folder needs --force.
+
+    Process 0 decides (and writes); the others follow its decision, so hosts cannot disagree."""
+    status, error = 0, ""
+    if jax.process_index() == 0:
+        try:
+            status = 1 if _prepare_here(out, spec, force) else 0
+        except FileExistsError as e:
+            status, error = 2, str(e)
+    status = _from_process_0(status)
+    if status == 2:
+        raise FileExistsError(error or f"process 0 refused --out {out}; see its error")
+    return status == 1
+
+
+def _from_process_0(value: int) -> int:
+    if jax.process_count() == 1:
+        return value
+    return int(multihost_utils.broadcast_one_to_all(np.int32(value)))
+
+
+def _prepare_here(out: Path, spec: dict, force: bool) -> bool:
     if (out / SPEC).is_file() and not force:
         if json.loads((out / SPEC).read_text()) != spec:
             raise FileExistsError(f"--out {out} holds a different sweep ({SPEC} differs); choose another folder or pass --force")
@@ -187,8 +212,7 @@ def _prepare(out: Path, spec: dict, force: bool) -> bool:
         for p in (out / "groups").glob("g*.npz") if (out / "groups").exists() else ():
             p.unlink()
     (out / "groups").mkdir(exist_ok=True)
-    if jax.process_index() == 0:
-        artifacts.atomic_write(out / SPEC, json.dumps(spec, indent=2))
+    artifacts.atomic_write(out / SPEC, json.dumps(spec, indent=2))
     return False
 
 
@@ -250,7 +274,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         use_cpu_cores()
     try:
         return sweep(args)
-    except (ValueError, FileExistsError, MemoryError, ckpt.CheckpointError) as e:
+    except (ValueError, FileExistsError, FileNotFoundError, MemoryError, ckpt.CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     except KeyboardInterrupt:

@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
     scores, lengths = episodes(log.done, log.score, log.length)
     summary = summarise(log, scores, seed, c, result.env_steps, result.wall_seconds, result.compile_seconds)
     summary["resumed_from_step"] = result.resumed_from
-    diverged = int(np.asarray(result.carry.diverged_step)[0])
+    diverged = int(result.diverged_step[0])
     summary["diverged_step"] = diverged if diverged >= 0 else None
     artifacts.write_scores_csv(out / "scores.csv", scores, lengths)
     solved = summary["solved_episode"]

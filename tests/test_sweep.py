@@ -2,6 +2,7 @@
 import csv
 import json
 import os
+import socket
 import subprocess
 import sys
 import textwrap
@@ -110,3 +111,19 @@ def test_json_spec_records_the_resolved_grid(tmp_path):
     sweep(Args(grid=SMALL + ("gamma=0.9,0.99",), seeds=1, total_steps=100, out=out, progress=False))
     spec = json.loads((out / "sweep.json").read_text())
     assert spec["grid"]["gamma"] == [0.9, 0.99] and spec["base"]["total_steps"] == 100 and spec["seeds"] == 1
+
+
+def test_a_sweep_over_two_processes_equals_the_one_process_sweep(tmp_path):
+    """jax.distributed with two local processes (one CPU device each): the multi-host path."""
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    grid = [a for g in SMALL + ("tau=0.01,0.02",) for a in ("--grid", g)]
+    cmd = [sys.executable, "-m", "jaxddpg.sweep", *grid, "--seeds", "2", "--total-steps", "200", "--no-progress",
+           "--out", str(tmp_path / "multi"), "--coordinator", f"localhost:{port}", "--num-processes", "2"]
+    procs = [subprocess.Popen(cmd + ["--process-id", str(i)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for i in range(2)]
+    outputs = [p.communicate(timeout=300)[0] for p in procs]
+    assert all(p.returncode == 0 for p in procs), outputs
+    sweep(Args(grid=SMALL + ("tau=0.01,0.02",), seeds=2, total_steps=200, out=tmp_path / "one", progress=False))
+    assert _results(tmp_path / "multi" / "summary.csv") == _results(tmp_path / "one" / "summary.csv")

@@ -14,6 +14,7 @@ from jaxddpg.config import Config
 from jaxddpg.ddpg import Hyper, init_learner, soft_update, td_target, update
 from jaxddpg.episodes import episodes, moving_average, solved_episode
 from jaxddpg.loop import make_chunks, make_train
+from jaxddpg.runner import run
 
 TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100)
 
@@ -184,25 +185,20 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 4
 
 
-def test_default_config_learns_to_beat_the_random_policy():
-    """20k env steps (5k of them the random warm-up) of the default config, 4 seeds.
+def test_default_config_learns_to_rally():
+    """20k env steps (1k of them the random warm-up) of the default config, 2 seeds, one per
+    CPU device.
 
-    The random policy averages 0.0156 per episode (tests/test_env.py). Early DDPG runs on
-    Tennis either start rallying or collapse to a racket that never meets the ball (score 0),
-    so this asserts that learning happened in some seeds, visibly: longer rallies and
-    averages several times the random policy's, with Q-values that rose above zero.
+    The random policy averages 0.0156 per episode in 15-20-step episodes (tests/test_env.py).
+    A run that learned returns the ball: its last 100 episodes average several times that, in
+    longer rallies, and its critic's Q-values have risen above zero.
     """
     c = Config(total_steps=20_000, buffer_size=20_000)
-    carry, log = jax.jit(jax.vmap(make_train(c)))(jax.random.split(jax.random.PRNGKey(0), 4))
-    last100, lengths, q_end = [], [], []
-    for i in range(4):
-        scores, lens = episodes(log.done[i], log.score[i], log.length[i])
-        last100.append(scores[-100:].mean())
-        lengths.append(lens[-100:].mean())
-        q_end.append(float(np.asarray(log.q_mean[i])[-1]))
-    print("last-100 averages", np.round(last100, 3), "lengths", np.round(lengths, 1), "final Q", np.round(q_end, 3))
-    learned = [i for i in range(4) if last100[i] > 3 * 0.0156]
-    assert len(learned) >= 2
-    for i in learned:
-        assert lengths[i] > 25  # an untouched serve lasts 15 steps
-        assert q_end[i] > 0.02
+    r = run(c, jax.random.split(jax.random.PRNGKey(0), 2), progress=False, stop_when_solved=False)
+    for i in range(2):
+        scores, lens = episodes(r.log.done[i], r.log.score[i], r.log.length[i])
+        q_end = float(r.log.q_mean[i][-1])
+        print(f"seed {i}: last-100 average {scores[-100:].mean():.3f}, length {lens[-100:].mean():.1f}, final Q {q_end:.3f}")
+        assert scores[-100:].mean() > 0.1
+        assert lens[-100:].mean() > 30  # an untouched serve lasts 15 steps
+        assert q_end > 0.05

@@ -1,0 +1,90 @@
+"""Sweep scaling: N runs as one sharded, compiled program against the same N runs one by one.
+
+For each N in --runs, the batched side trains N seeds together (sharded over one XLA device
+per core, as ``python -m jaxddpg.sweep`` does); the sequential side trains the same N seeds
+one after another, each alone (a loop of single runs, as a plain script would). Every step
+updates (warm-up 0). Compile time is excluded from both sides and reported apart; the median
+of --repeats is used. Writes benchmarks/results/sweep_scaling.json and sweep_scaling.png.
+
+    python -m benchmarks.sweep_scaling [--runs 1 4 16 64] [--steps 500] [--repeats 3]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+
+from jaxddpg.devices import use_cpu_cores
+
+use_cpu_cores()
+
+import jax  # noqa: E402
+
+from benchmarks.common import RESULTS, table, write  # noqa: E402
+from jaxddpg import Config  # noqa: E402
+from jaxddpg.runner import run  # noqa: E402
+
+
+def _seconds(config: Config, keys) -> tuple[float, float]:
+    r = run(config, keys, progress=False, stop_when_solved=False)
+    return r.wall_seconds - r.compile_seconds, r.compile_seconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, nargs="+", default=[1, 4, 16, 64])
+    parser.add_argument("--steps", type=int, default=500, help="env steps per run")
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+
+    config = Config(total_steps=args.steps, chunk_steps=args.steps, learning_starts=0, buffer_size=50_000)
+    results, rows = [], []
+    for n in args.runs:
+        keys = jax.random.split(jax.random.PRNGKey(0), n)
+        batched = [_seconds(config, keys) for _ in range(args.repeats)]
+        sequential = [[_seconds(config, keys[i : i + 1]) for i in range(n)] for _ in range(args.repeats)]
+        b = statistics.median(s for s, _ in batched)
+        s = statistics.median(sum(x for x, _ in rep) for rep in sequential)
+        results.append({
+            "runs": n, "steps_per_run": args.steps,
+            "batched_seconds": b, "sequential_seconds": s,
+            "batched_steps_per_s": n * args.steps / b, "sequential_steps_per_s": n * args.steps / s,
+            "speedup": s / b, "batched_ms_per_run_step": 1e3 * b / (n * args.steps),
+            "batched_compile_seconds": statistics.median(c for _, c in batched),
+        })
+        r = results[-1]
+        rows.append([n, r["batched_steps_per_s"], r["sequential_steps_per_s"], f"{r['speedup']:.2f}x",
+                     f"{r['batched_ms_per_run_step']:.3f}"])
+        print(rows[-1], flush=True)
+    path = write("sweep_scaling", {"config": {"batch_size": config.batch_size, "hidden": list(config.hidden),
+                                              "devices": jax.device_count()},
+                                   "repeats": args.repeats, "settings": results})
+    _plot(results)
+    print(table(["runs", "batched env steps/s", "sequential env steps/s", "batched / sequential",
+                 "batched ms per run-step"], rows))
+    print(f"wrote {path}")
+
+
+def _plot(results) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = [r["runs"] for r in results]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(n, [r["batched_steps_per_s"] for r in results], "o-", label="one sharded program")
+    ax.plot(n, [r["sequential_steps_per_s"] for r in results], "s--", label="runs one after another")
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(n, [str(x) for x in n])
+    ax.set_xlabel("runs")
+    ax.set_ylabel("env steps/s, all runs (1 update each)")
+    ax.set_ylim(0, None)
+    ax.legend()
+    ax.set_title(f"jaxddpg sweep scaling, {jax.device_count()} CPU devices")
+    fig.tight_layout()
+    fig.savefig(RESULTS / "sweep_scaling.png", dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
