@@ -13,6 +13,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import jax
 import numpy as np
@@ -30,7 +31,9 @@ from jaxddpg.loop import Carry, StepLog, make_chunks
 @dataclass
 class RunResult:
     """carry: the final state (leading runs axis, on the devices); log: StepLog of numpy arrays
-    (runs, steps, ...); solved_episode, diverged_step: (runs,) numpy, -1 where not."""
+    (runs, steps, ...); solved_episode, diverged_step: (runs,) numpy, -1 where not.
+    compile_seconds: building the initial state (compiling it, mostly) and compiling the chunk;
+    near 0 when this process already compiled the same config and layout."""
 
     carry: Carry
     log: StepLog
@@ -90,6 +93,7 @@ def run(
     checkpoint_every: int = 1,
     resume: bool = False,
     vmap_width: int | None | str = "auto",
+    on_chunk: Callable[[int, Carry], None] | None = None,
 ) -> RunResult:
     """Trains ``len(keys)`` independent runs (vmapped, sharded over devices), chunk by chunk.
 
@@ -102,13 +106,13 @@ def run(
     after another (``lax.map``). None vmaps them all (GPUs); 1 runs them one by one, which
     on CPU is as fast and gives every run the same numbers whatever the device layout
     ("auto": 1 on CPU, None elsewhere).
+    on_chunk: called as ``on_chunk(env_steps_done, carry)`` after every chunk (logging, probes).
     """
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
     keys = np.asarray(keys)
     runs = keys.shape[0]
     check_memory(config, runs)
-    chunks = make_chunks(config)
     if hyper is None:
         hyper = Hyper.from_config(config)
     hyper = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x, np.float32), (runs,)), hyper)
@@ -122,8 +126,9 @@ def run(
     keys_d, hyper_d = jax.tree.map(to_devices, (keys, hyper))
     start = time.perf_counter()
     width = default_vmap_width() if vmap_width == "auto" else vmap_width
-    per_device = lambda fn: jax.shard_map(_over_runs(fn, width), mesh=sharding.mesh, in_specs=sharding.spec, out_specs=sharding.spec, check_vma=False)
-    carry = jax.jit(per_device(chunks.init))(keys_d)
+    program = _Program.get(config, sharding, width)
+    carry = jax.block_until_ready(program.init(keys_d))
+    init_seconds = time.perf_counter() - start  # mostly compiling init
     done_steps, logs = 0, []
     if checkpoint is not None and resume and Path(checkpoint).exists():
         saved, saved_logs, header = ckpt.load(checkpoint, carry, {"fingerprint": fp})
@@ -134,8 +139,7 @@ def run(
     shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), (carry, hyper_d))
 
     def compiled(length: int):
-        fn = jax.jit(per_device(lambda c, h: chunks.run(c, h, length)), donate_argnums=0)
-        return fn.lower(*shapes).compile()
+        return program.chunk(length, shapes)
 
     def save(state) -> None:
         c, ls, steps = state
@@ -149,7 +153,7 @@ def run(
     if done_steps < config.total_steps:
         first = min(config.chunk_steps, config.total_steps - done_steps)
         chunk_fn[first] = compiled(first)
-    compile_seconds = time.perf_counter() - compile_start
+    compile_seconds = init_seconds + time.perf_counter() - compile_start
 
     state = (carry, logs, done_steps)
     bar = tqdm(total=config.total_steps, initial=done_steps, unit="step", disable=not progress, dynamic_ncols=True)
@@ -175,6 +179,8 @@ def run(
             chunk_start = now
             if checkpoint is not None and chunks_run % checkpoint_every == 0:
                 save(state)
+            if on_chunk is not None:
+                on_chunk(state[2], carry)
     except KeyboardInterrupt:
         if checkpoint is not None:
             save(state)
@@ -196,6 +202,35 @@ def run(
         diverged_step=to_host(carry.diverged_step)[:runs],
         resumed_from=resumed_from,
     )
+
+
+class _Program:
+    """The compiled init and chunk functions of one config on one device layout, kept for
+    the process's lifetime so repeated runs (benchmarks, sweeps of equal groups) compile once."""
+
+    _cache: dict = {}
+
+    def __init__(self, config: Config, sharding, width: int | None):
+        chunks = make_chunks(config)
+        self._chunks, self._compiled = chunks, {}
+        self._per_device = lambda fn: jax.shard_map(_over_runs(fn, width), mesh=sharding.mesh, in_specs=sharding.spec,
+                                                    out_specs=sharding.spec, check_vma=False)
+        self.init = jax.jit(self._per_device(chunks.init))
+
+    @classmethod
+    def get(cls, config: Config, sharding, width: int | None) -> "_Program":
+        # the budget and chunking do not enter the compiled step
+        key = (config.replace(total_steps=1, chunk_steps=1), tuple(d.id for d in sharding.mesh.devices.flat), width)
+        if key not in cls._cache:
+            cls._cache[key] = cls(config, sharding, width)
+        return cls._cache[key]
+
+    def chunk(self, length: int, shapes):
+        key = (length, jax.tree.structure(shapes), tuple(x.shape for x in jax.tree.leaves(shapes)))
+        if key not in self._compiled:
+            fn = jax.jit(self._per_device(lambda c, h: self._chunks.run(c, h, length)), donate_argnums=0)
+            self._compiled[key] = fn.lower(*shapes).compile()
+        return self._compiled[key]
 
 
 def _over_runs(fn, width: int | None):

@@ -50,7 +50,7 @@ class Preset:
 
 
 PRESETS = {
-    "quick": Preset("the default config on 4 seeds for 12k env steps (about 2 minutes on 2 cores)", 4, 12_000),
+    "quick": Preset("the default config on 4 seeds for 30k env steps (about 2 minutes on 2 cores)", 4, 30_000),
     "seed-figure2": Preset("the seed write-up's hyperparameters on 8 seeds (its Figure 2, with spread)", 8, 100_000,
                            base=SEED_HYPERPARAMETERS),
     "seed-figure1": Preset("episodes and time to solve against hidden width (the seed's Figure 1, with error bars)",
