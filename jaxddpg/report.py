@@ -83,30 +83,38 @@ def _save(fig, path: Path) -> None:
     atomic_write(path, buf.getvalue())
 
 
+def _band(runs: list[np.ndarray]):
+    """(x, median, q25, q75) across runs, over the episodes at least half the runs reached."""
+    n = max(len(r) for r in runs)
+    padded = np.full((len(runs), n), np.nan)
+    for j, r in enumerate(runs):
+        padded[j, : len(r)] = r
+    alive = np.sum(~np.isnan(padded), axis=0) >= max(1, len(runs) // 2)
+    lo, med, hi = np.nanpercentile(padded[:, alive], [25, 50, 75], axis=0)
+    return np.arange(1, n + 1)[alive], med, lo, hi
+
+
 def plot_curves(path: Path, labels: list[str], scores_by_label: dict[str, list[np.ndarray]]) -> None:
-    """Per config: each run's 100-episode average (thin), their median and IQR band, the 0.5 line."""
+    """Per config, across its runs: the per-episode scores (top) and the 100-episode average
+    (bottom, each run thin), as median lines with IQR bands; the 0.5 line."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.8))
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7.5), sharex=True)
     for i, label in enumerate(labels):
-        runs = [moving_average(s) for s in scores_by_label[label] if len(s)]
+        runs = [np.asarray(s, float) for s in scores_by_label[label] if len(s)]
         if not runs:
             continue
-        n = max(len(r) for r in runs)
-        padded = np.full((len(runs), n), np.nan)
-        for j, r in enumerate(runs):
-            padded[j, : len(r)] = r
-        alive = np.sum(~np.isnan(padded), axis=0) >= max(1, len(runs) // 2)  # where half the runs still play
-        x = np.arange(1, n + 1)[alive]
         color = f"C{i % 10}"
+        for ax, curves in zip(axes, (runs, [moving_average(r) for r in runs])):
+            x, med, lo, hi = _band(curves)
+            ax.plot(x, med, color=color, lw=1.5 if ax is axes[1] else 0.8, label=f"{label} (median of {len(runs)}, IQR band)")
+            ax.fill_between(x, lo, hi, color=color, alpha=0.2)
         for r in runs:
-            ax.plot(np.arange(1, len(r) + 1), r, color=color, lw=0.5, alpha=0.3)
-        ax.plot(x, np.nanmedian(padded, axis=0)[alive], color=color, lw=2, label=f"{label} (median of {len(runs)})")
-        lo, hi = np.nanpercentile(padded, [25, 75], axis=0)
-        ax.fill_between(x, lo[alive], hi[alive], color=color, alpha=0.2)
-    ax.axhline(0.5, color="k", ls="--", lw=1, label="solved (0.5)")
-    ax.set_xlabel("episode")
-    ax.set_ylabel("100-episode average score")
-    ax.legend(loc="upper left", fontsize=8)
+            axes[1].plot(np.arange(1, len(r) + 1), moving_average(r), color=color, lw=0.5, alpha=0.3)
+    for ax, what in zip(axes, ("episode score (max over agents)", "100-episode average score")):
+        ax.axhline(0.5, color="k", ls="--", lw=1, label="solved (0.5)")
+        ax.set_ylabel(what)
+    axes[1].set_xlabel("episode")
+    axes[0].legend(loc="upper left", fontsize=8)
     _save(fig, path)
 
 
@@ -124,39 +132,47 @@ def plot_solve_distribution(path: Path, labels: list[str], solved_by_label: dict
         ax.scatter(i + jitter[: len(ok)], ok, color=f"C{i % 10}", s=20)
         misses = len(vals) - len(ok)
         if misses:
-            ax.scatter(i + jitter[len(ok):], [top] * misses, marker="x", color="k", s=25)
+            ax.scatter(i + jitter[len(ok):], [top] * misses, marker="x", color="k", s=25,
+                       label="not solved" if i == next(j for j, lb in enumerate(labels) if None in solved_by_label[lb]) else None)
         if ok:
             ax.hlines(np.median(ok), i - 0.3, i + 0.3, color="k", lw=1)
     ax.axhline(top, color="0.7", lw=0.5)
-    ax.text(len(labels) - 0.5, top, "not solved", va="bottom", ha="right", fontsize=8)
-    ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right", fontsize=8)
+    if any(None in v for v in solved_by_label.values()):
+        ax.legend(loc="lower right", fontsize=8)
+    ax.set_xticks(range(len(labels)), labels, rotation=20 if len(labels) > 3 else 0, ha="right" if len(labels) > 3 else "center", fontsize=8)
     ax.set_ylabel("episodes to solve")
     _save(fig, path)
 
 
-def plot_against(path: Path, field: str, table: list[dict]) -> None:
-    """Episodes and seconds to solve (median, IQR bars) against one swept field: the seed's Figure 1."""
+def plot_against(path: Path, field: str, rows: list[dict], table: list[dict]) -> None:
+    """The seed's Figure 1 with spread: against one swept field, each run's episodes and
+    seconds to solve (dots; unsolved runs as crosses on top; median and IQR bar where at
+    least half solved), and the training time per 1000 env steps of each setting's group."""
     plt = _pyplot()
-    xs = [str(r[field]) for r in table]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, (what, key) in zip(axes, (("episodes to solve", "episodes"), ("seconds to solve", "seconds"))):
-        med = [r[f"median_{key}"] for r in table]
-        if key == "episodes":
-            lo = [r["q25_episodes"] for r in table]
-            hi = [r["q75_episodes"] for r in table]
-        else:
-            lo = hi = med
-        for i, (m, l, h) in enumerate(zip(med, lo, hi)):
-            if m is None:
-                ax.scatter([i], [0], marker="x", color="k")
-                continue
-            err = [[m - (l if l is not None else m)], [(h if h is not None else m) - m]]
-            ax.errorbar([i], [m], yerr=err, fmt="o", color="C0", capsize=4)
-        ax.set_xticks(range(len(xs)), xs)
+    values = [r[field] for r in table]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    for ax, key, what in ((axes[0], "solved_episode", "episodes to solve"), (axes[1], "seconds_to_solve", "seconds to solve")):
+        per = [[r[key] for r in rows if r[field] == v] for v in values]
+        finite = [x for xs in per for x in xs if x is not None]
+        top = (max(finite) if finite else 1.0) * 1.12
+        for i, xs in enumerate(per):
+            ok = [x for x in xs if x is not None]
+            ax.scatter([i] * len(ok), ok, color="C0", s=18, zorder=3)
+            ax.scatter([i] * (len(xs) - len(ok)), [top] * (len(xs) - len(ok)), marker="x", color="k", s=25)
+            q = censored_quantiles(xs)
+            if q["median"] is not None:
+                lo, hi = q["q25"] if q["q25"] is not None else q["median"], q["q75"] if q["q75"] is not None else top
+                ax.errorbar([i + 0.12], [q["median"]], yerr=[[q["median"] - lo], [hi - q["median"]]], fmt="s", color="C1", capsize=4)
+            ax.annotate(f"{len(ok)}/{len(xs)} solved", (i, top), textcoords="offset points", xytext=(0, 8), ha="center", fontsize=7)
+        ax.set_ylim(0, top * 1.12)
+        ax.set_ylabel(what)
+        ax.set_title("dots: runs; x: not solved; square: median, IQR", fontsize=8)
+    secs = [float(np.median([r["wall_seconds"] - r["compile_seconds"] for r in rows if r[field] == v])) for v in values]
+    steps = [float(np.median([r["env_steps"] for r in rows if r[field] == v])) for v in values]
+    axes[2].bar(range(len(values)), [1e3 * s / n for s, n in zip(secs, steps)], color="C2")
+    axes[2].set_ylabel("seconds per 1000 env steps")
+    axes[2].set_title("training time of the setting's runs (compile excluded)", fontsize=8)
+    for ax in axes:
+        ax.set_xticks(range(len(values)), [str(v) for v in values])
         ax.set_xlabel(field)
-        ax.set_ylabel(f"{what} (median" + (", IQR)" if key == "episodes" else ")"))
-        solved = [f"{r['solved']}/{r['runs']}" for r in table]
-        for i, s in enumerate(solved):
-            ax.annotate(s, (i, 0), textcoords="offset points", xytext=(0, -28), ha="center", fontsize=7,
-                        annotation_clip=False)
     _save(fig, path)

@@ -50,7 +50,7 @@ class Preset:
 
 
 PRESETS = {
-    "quick": Preset("the default config on 4 seeds for 30k env steps (about 2 minutes on 2 cores)", 4, 30_000),
+    "quick": Preset("the default config on 4 seeds for 25k env steps (about 2 minutes on 2 cores)", 4, 25_000),
     "seed-figure2": Preset("the seed write-up's hyperparameters on 8 seeds (its Figure 2, with spread)", 8, 100_000,
                            base=SEED_HYPERPARAMETERS),
     "seed-figure1": Preset("episodes and time to solve against hidden width (the seed's Figure 1, with error bars)",
@@ -236,8 +236,8 @@ def sweep(args: Args) -> list[dict]:
     swept = [k for k, values in spec["grid"].items() if len(values) > 1]  # single values just set the config
     table = report.aggregate(rows, swept)
     if jax.process_index() == 0:
-        _write_outputs(Path(out), rows, scores, table, swept)
-    print(f"\n{len(groups)} compile(s); {runs} runs")
+        _write_outputs(Path(out), rows, scores, table, swept, args.preset)
+    print(f"\n{runs} runs in {len(groups)} compiled group(s)")
     print(report.text_table(table, swept + ["runs", "solved", "median_episodes", "q25_episodes", "q75_episodes",
                                             "median_seconds", "median_final_avg100", "diverged"]))
     for r in rows:
@@ -247,7 +247,7 @@ def sweep(args: Args) -> list[dict]:
     return table
 
 
-def _write_outputs(out: Path, rows, scores, table, swept) -> None:
+def _write_outputs(out: Path, rows, scores, table, swept, preset: str | None) -> None:
     report.write_csv(out / "summary.csv", rows)
     report.write_csv(out / "aggregate.csv", table)
     n = max((len(s) for s in scores), default=0)
@@ -256,14 +256,14 @@ def _write_outputs(out: Path, rows, scores, table, swept) -> None:
         padded[i, : len(s)] = s
     artifacts.atomic_write(out / "scores.npz", _npz(scores=padded, episodes=np.array([len(s) for s in scores]),
                                                       seed=np.array([r["seed"] for r in rows])))
-    label = lambda r: ", ".join(f"{k}={r[k]}" for k in swept) or "default"
+    label = lambda r: ", ".join(f"{k}={r[k]}" for k in swept) or (preset or "default")
     labels = list(dict.fromkeys(label(r) for r in rows))
     by_label = {lb: [s for r, s in zip(rows, scores) if label(r) == lb] for lb in labels}
     solved = {lb: [r["solved_episode"] for r in rows if label(r) == lb] for lb in labels}
     report.plot_curves(out / "curves.png", labels, by_label)
     report.plot_solve_distribution(out / "solve.png", labels, solved)
     if len(swept) == 1:
-        report.plot_against(out / f"solve_vs_{swept[0]}.png", swept[0], table)
+        report.plot_against(out / f"solve_vs_{swept[0]}.png", swept[0], rows, table)
 
 
 def main(argv: list[str] | None = None) -> list[dict]:

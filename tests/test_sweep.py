@@ -2,10 +2,12 @@
 import csv
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
 import textwrap
+import time
 
 import numpy as np
 import pytest
@@ -127,3 +129,23 @@ def test_a_sweep_over_two_processes_equals_the_one_process_sweep(tmp_path):
     assert all(p.returncode == 0 for p in procs), outputs
     sweep(Args(grid=SMALL + ("tau=0.01,0.02",), seeds=2, total_steps=200, out=tmp_path / "one", progress=False))
     assert _results(tmp_path / "multi" / "summary.csv") == _results(tmp_path / "one" / "summary.csv")
+
+
+def test_a_killed_sweep_resumes_mid_group_to_the_uninterrupted_results(tmp_path):
+    grid = SMALL + ("tau=0.01,0.02",)
+    cmd = [sys.executable, "-m", "jaxddpg.sweep", *[a for g in grid for a in ("--grid", g)], "--seeds", "2",
+           "--total-steps", "1500", "--no-progress", "--out", str(tmp_path / "cut")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt_file = tmp_path / "cut" / "groups" / "g0.ckpt.npz"
+    deadline = time.time() + 240
+    while not ckpt_file.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL and not (tmp_path / "cut" / "summary.csv").exists()
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "(resumed)" in again.stdout, again.stderr
+    sweep(Args(grid=grid, seeds=2, total_steps=1500, out=tmp_path / "whole", progress=False))
+    assert _results(tmp_path / "cut" / "summary.csv") == _results(tmp_path / "whole" / "summary.csv")
+    with np.load(tmp_path / "cut" / "scores.npz") as a, np.load(tmp_path / "whole" / "scores.npz") as b:
+        np.testing.assert_array_equal(a["scores"], b["scores"])
