@@ -20,7 +20,7 @@ from jaxddpg.ddpg import Hyper
 from jaxddpg.loop import make_chunks
 from jaxddpg.runner import check_memory, run
 
-TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100)
+TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none")
 
 
 def test_same_config_and_seed_give_bit_identical_runs():
@@ -31,10 +31,13 @@ def test_same_config_and_seed_give_bit_identical_runs():
     chex.assert_trees_all_equal(jax.tree.map(np.asarray, a.carry.learner), jax.tree.map(np.asarray, b.carry.learner))
 
 
+def _init(c, runs=2):
+    return jax.jit(jax.vmap(make_chunks(c).init))(jax.random.split(jax.random.PRNGKey(0), runs))
+
+
 def _carry_after(c, steps, runs=2):
     chunks = make_chunks(c)
-    carry = jax.jit(jax.vmap(chunks.init))(jax.random.split(jax.random.PRNGKey(0), runs))
-    return jax.jit(jax.vmap(lambda x: chunks.run(x, None, steps)))(carry)
+    return jax.jit(jax.vmap(lambda x: chunks.run(x, None, steps)))(_init(c, runs))
 
 
 def test_checkpoint_round_trip_keeps_the_previous_and_refuses_damage(tmp_path):
@@ -51,7 +54,7 @@ def test_checkpoint_round_trip_keeps_the_previous_and_refuses_damage(tmp_path):
 
     with pytest.raises(ckpt.CheckpointError, match="different run: its fingerprint"):
         ckpt.load(path, carry, {"fingerprint": "xyz"})
-    other, _ = _carry_after(TINY.replace(hidden=(8, 8)), 1)
+    other = _init(TINY.replace(hidden=(8, 8)))
     with pytest.raises(ckpt.CheckpointError, match="array where this config needs"):
         ckpt.load(path, other, {"fingerprint": "abc"})
     data = path.read_bytes()
@@ -66,7 +69,7 @@ def test_checkpoint_round_trip_keeps_the_previous_and_refuses_damage(tmp_path):
 
 
 TRAIN = [sys.executable, "-m", "jaxddpg.train", "--total-steps", "3000", "--chunk-steps", "250", "--learning-starts", "200",
-         "--buffer-size", "8192", "--batch-size", "64", "--hidden", "16", "16", "--full-budget", "--no-progress", "--seed", "3"]
+         "--buffer-size", "8192", "--batch-size", "64", "--hidden", "16", "16", "--norm", "none", "--full-budget", "--no-progress", "--seed", "3"]
 TIMING = ("wall_seconds", "compile_seconds", "env_steps_per_second", "resumed_from_step")
 
 

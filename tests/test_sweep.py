@@ -17,7 +17,7 @@ from jaxddpg.grid import expand, parse_grid
 from jaxddpg.sweep import Args, sweep
 
 BASE = Config(buffer_size=2048)
-SMALL = ("buffer_size=2048", "batch_size=64", "learning_starts=100", "chunk_steps=100")
+SMALL = ("buffer_size=2048", "batch_size=64", "learning_starts=100", "chunk_steps=100", "norm=none")
 
 
 @pytest.mark.parametrize(
@@ -62,7 +62,7 @@ def test_sweep_writes_its_outputs_and_resumes_to_the_same_results(tmp_path):
     for name in ("sweep.json", "summary.csv", "aggregate.csv", "scores.npz", "curves.png", "solve.png"):
         assert (out / name).stat().st_size > 0, name
     rows = (out / "summary.csv").read_text().splitlines()
-    assert len(rows) == 1 + 2 * 2 * 2 and rows[0].startswith("buffer_size,batch_size,learning_starts,chunk_steps,hidden,tau,seed")
+    assert len(rows) == 1 + 2 * 2 * 2 and rows[0].startswith("buffer_size,batch_size,learning_starts,chunk_steps,norm,hidden,tau,seed")
     assert len(table) == 4 and all(r["runs"] == 2 for r in table)
     with np.load(out / "scores.npz") as z:
         assert z["scores"].shape[0] == 8 and np.all(z["episodes"] > 5)
@@ -84,7 +84,7 @@ SHARDED = textwrap.dedent("""
     import jax, numpy as np
     from jaxddpg.config import Config
     from jaxddpg.runner import run
-    c = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=150)
+    c = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=150, norm="none")
     r = run(c, jax.random.split(jax.random.PRNGKey(5), 3), progress=False)
     assert jax.device_count() == int(sys.argv[1])
     np.savez(sys.argv[2], critic_loss=r.log.critic_loss, score=r.log.score, done=r.log.done,
