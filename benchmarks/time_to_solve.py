@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from benchmarks.common import RESULTS, table, write  # noqa: E402
 from jaxddpg import Config  # noqa: E402
 from jaxddpg.artifacts import config_dict  # noqa: E402
-from jaxddpg.episodes import episodes, moving_average, solved_episode  # noqa: E402
+from jaxddpg.episodes import episodes, moving_average, solve_step, solved_episode  # noqa: E402
 from jaxddpg.report import censored_quantiles  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
@@ -42,17 +42,16 @@ def main() -> None:
     for start in range(0, args.seeds, group):
         seeds = list(range(start, min(start + group, args.seeds)))
         result = run(config, np.stack([jax.random.PRNGKey(s) for s in seeds]), progress=True)
-        loop_seconds = result.wall_seconds - result.compile_seconds
         for i, seed in enumerate(seeds):
             done = result.log.done[i]
             scores, _ = episodes(done, result.log.score[i], result.log.length[i])
             solved = solved_episode(scores)
             if solved is not None and solved > args.max_episodes:
                 solved = None
-            step = None if solved is None else int(np.searchsorted(np.cumsum(done.sum(-1)), solved)) + 1
+            step = solve_step(done, solved)
             records.append({
                 "seed": seed, "solved_episode": solved, "episodes": int(len(scores)), "solve_env_step": step,
-                "seconds_to_solve": None if step is None else result.compile_seconds + loop_seconds * step / result.env_steps,
+                "seconds_to_solve": None if step is None else result.seconds_at(step),
                 "compile_seconds": result.compile_seconds, "group_env_steps": result.env_steps,
             })
             curves.append(moving_average(scores))

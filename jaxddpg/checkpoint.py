@@ -92,7 +92,6 @@ def load(path: Path, template, expect: dict):
         if header.get(key) != want:
             raise CheckpointError(f"checkpoint {path} was made for a different run: its {key} is "
                                   f"{header.get(key)!r}, this run's is {want!r}")
-    rows = header["replay_rows"]
     rest, data = _split(template)
 
     def restore(prefix: str, tree, pad: bool):

@@ -15,6 +15,13 @@ def episodes(done: np.ndarray, score: np.ndarray, length: np.ndarray) -> tuple[n
     return np.asarray(score)[done], np.asarray(length)[done]
 
 
+def solve_step(done: np.ndarray, solved: int | None) -> int | None:
+    """The env step (1-based) in which episode number ``solved`` ended; done: (steps, num_envs)."""
+    if solved is None:
+        return None
+    return int(np.searchsorted(np.cumsum(np.asarray(done).sum(-1)), solved)) + 1
+
+
 def moving_average(scores: np.ndarray, window: int = WINDOW) -> np.ndarray:
     """Mean of the last ``window`` scores at each episode (fewer at the start)."""
     scores = np.asarray(scores, np.float64)

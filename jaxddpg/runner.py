@@ -44,6 +44,12 @@ class RunResult:
     diverged_step: np.ndarray
     resumed_from: int = 0
 
+    def seconds_at(self, step: int) -> float:
+        """Wall-clock from this call's start to env step ``step``: the compile, then the
+        training time pro rata (after a resume, of the steps this call ran)."""
+        ran = max(self.env_steps - self.resumed_from, 1)
+        return self.compile_seconds + (self.wall_seconds - self.compile_seconds) * max(step - self.resumed_from, 0) / ran
+
 
 def to_host(x) -> np.ndarray:
     """A (possibly multi-host) global array as one numpy array on every process."""

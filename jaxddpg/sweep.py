@@ -13,7 +13,6 @@ finished groups are kept, the running group continues from its last checkpoint.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 import time
@@ -28,10 +27,10 @@ from jax.experimental import multihost_utils
 
 from jaxddpg import artifacts, report
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import SEED_HYPERPARAMETERS, Config, replay_bytes
+from jaxddpg.config import SEED_HYPERPARAMETERS, Config
 from jaxddpg.ddpg import Hyper
 from jaxddpg.devices import use_cpu_cores
-from jaxddpg.episodes import episodes, moving_average, post_solve_stability, solved_episode
+from jaxddpg.episodes import episodes, moving_average, post_solve_stability, solve_step, solved_episode
 from jaxddpg.grid import Group, expand, parse_grid
 from jaxddpg.runner import check_memory, run
 
@@ -137,9 +136,9 @@ def _run_group(g: Group, spec: dict, out: Path, args: Args) -> dict:
         setting = g.settings[i // seeds]
         s, _ = episodes(result.log.done[i], result.log.score[i], result.log.length[i])
         solved = solved_episode(s)
-        ends = np.nonzero(result.log.done[i].any(-1))[0]
-        # wall-clock of this group when the run solved: the runs share the machine
-        at = None if solved is None else result.wall_seconds * (ends[np.searchsorted(np.cumsum(result.log.done[i].sum(-1))[ends], solved)] + 1) / result.env_steps
+        step = solve_step(result.log.done[i], solved)
+        # the group's wall-clock when this run solved (the group's runs share the machine)
+        at = None if step is None else result.seconds_at(step)
         avg = moving_average(s) if len(s) else np.zeros(1)
         rows.append({
             **rows_format(g.static | setting),

@@ -7,7 +7,6 @@ Ctrl-C); ``--resume DIR`` continues a stopped run bit for bit.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 import time

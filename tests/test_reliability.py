@@ -1,7 +1,6 @@
 """Reliability: same seed same numbers, checkpoints that survive a kill and refuse damage,
 contained divergence, and clear errors for bad input (actions, memory, checkpoints)."""
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -12,7 +12,7 @@ import pytest
 from jaxddpg import noise, replay
 from jaxddpg.config import Config
 from jaxddpg.ddpg import Hyper, init_learner, soft_update, td_target, update
-from jaxddpg.episodes import episodes, moving_average, solved_episode
+from jaxddpg.episodes import episodes, moving_average, solve_step, solved_episode
 from jaxddpg.loop import make_chunks, make_train
 from jaxddpg.runner import run
 
@@ -147,6 +147,8 @@ def test_episode_bookkeeping_matches_the_host_side_summary():
     assert np.all(lengths >= 1) and np.all(scores >= 0)
     assert solved_episode(np.r_[np.zeros(50), np.full(100, 0.5)]) == 150
     assert solved_episode(np.full(99, 1.0)) is None  # needs a full 100-episode window
+    two_envs = np.array([[0, 0], [1, 1], [0, 0], [0, 1]])  # episodes 1-2 end at step 2, 3 at step 4
+    assert [solve_step(two_envs, e) for e in (1, 2, 3, None)] == [2, 2, 4, None]
 
 
 @pytest.mark.parametrize(
