@@ -11,6 +11,8 @@ from pathlib import Path
 
 import jax
 
+from jaxddpg.artifacts import atomic_write
+
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
@@ -47,9 +49,7 @@ def median_time(fn, repeats: int) -> tuple[float, list[float]]:
 def write(name: str, payload: dict) -> Path:
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"{name}.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"machine": machine(), **payload}, indent=2) + "\n")
-    tmp.replace(path)
+    atomic_write(path, json.dumps({"machine": machine(), **payload}, indent=2) + "\n")
     return path
 
 

@@ -144,9 +144,6 @@ def run(
     resumed_from = done_steps
     shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), (carry, hyper_d))
 
-    def compiled(length: int):
-        return program.chunk(length, shapes)
-
     def save(state) -> None:
         c, ls, steps = state
         host = jax.tree.map(lambda x: to_host(x)[:runs], c)
@@ -155,10 +152,8 @@ def run(
             ckpt.save(checkpoint, host, log, {"fingerprint": fp, "steps_done": steps})
 
     compile_start = time.perf_counter()
-    chunk_fn = {}
-    if done_steps < config.total_steps:
-        first = min(config.chunk_steps, config.total_steps - done_steps)
-        chunk_fn[first] = compiled(first)
+    if done_steps < config.total_steps:  # the first chunk's program; a shorter last one compiles when reached
+        program.chunk(min(config.chunk_steps, config.total_steps - done_steps), shapes)
     compile_seconds = init_seconds + time.perf_counter() - compile_start
 
     state = (carry, logs, done_steps)
@@ -168,9 +163,7 @@ def run(
         while state[2] < config.total_steps and not (stop_when_solved and _all_solved(state[0], runs)):
             carry, logs, done_steps = state
             length = min(config.chunk_steps, config.total_steps - done_steps)
-            if length not in chunk_fn:  # the last, shorter chunk
-                chunk_fn[length] = compiled(length)
-            carry, log = chunk_fn[length](carry, hyper_d)
+            carry, log = program.chunk(length, shapes)(carry, hyper_d)
             log = jax.tree.map(lambda x: to_host(x)[:runs], log)
             state = (carry, logs + [log], done_steps + length)
             chunks_run += 1
@@ -199,7 +192,7 @@ def run(
         save(state)
     log = StepLog(*(np.concatenate(xs, axis=1) for xs in zip(*logs))) if logs else None
     return RunResult(
-        carry=jax.tree.map(lambda x: x[:runs], carry),
+        carry=jax.tree.map(lambda x: x[:runs], carry) if padded > runs else carry,  # slicing copies the buffers
         log=log,
         env_steps=done_steps,
         wall_seconds=time.perf_counter() - start,

@@ -22,7 +22,7 @@ from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import Config, replay_bytes
 from jaxddpg.devices import use_cpu_cores
 from jaxddpg.episodes import episodes, moving_average, post_solve_stability, solved_episode
-from jaxddpg.runner import check_memory, run
+from jaxddpg.runner import run
 
 RUN = "run.json"
 CHECKPOINT = "checkpoint.npz"
@@ -105,8 +105,7 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(2)
     try:
         c, seed, out = _start(args)
-        check_memory(c, 1)
-    except (FileExistsError, FileNotFoundError, ValueError, MemoryError) as e:
+    except (FileExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     print(f"jaxddpg.train: seed {seed}, {c.total_steps:,} env steps max, {c.num_envs} env(s), "
@@ -115,7 +114,7 @@ def main(argv: list[str] | None = None) -> dict:
     try:
         result = run(c, jax.random.PRNGKey(seed)[None], stop_when_solved=not args.full_budget, progress=args.progress,
                      checkpoint=checkpoint, checkpoint_every=args.checkpoint_every, resume=args.resume is not None)
-    except ckpt.CheckpointError as e:
+    except (ckpt.CheckpointError, MemoryError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     except KeyboardInterrupt:
