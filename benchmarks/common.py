@@ -1,6 +1,7 @@
 """Shared by the benchmark scripts: machine description, timing, results files."""
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -14,6 +15,17 @@ import jax
 from jaxddpg.artifacts import atomic_write
 
 RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def count(text: str) -> int:
+    """argparse type for a count: an integer >= 1, or a clear error naming the value."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
 
 
 def machine() -> dict:

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.common import median_time, table, write
+from benchmarks.common import count, median_time, table, write
 from envs import Tennis, make_vec_env
 from envs.tennis import VmapWrapper
 
@@ -56,8 +56,8 @@ def python_loop_rate(steps: int, repeats: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--env-steps", type=int, default=2_000_000, help="env steps per timed call and batch size")
+    parser.add_argument("--repeats", type=count, default=5)
+    parser.add_argument("--env-steps", type=count, default=2_000_000, help="env steps per timed call and batch size")
     args = parser.parse_args()
 
     rows, results = [], []

@@ -19,7 +19,7 @@ use_cpu_cores()
 
 import jax  # noqa: E402
 
-from benchmarks.common import table, write  # noqa: E402
+from benchmarks.common import count, table, write  # noqa: E402
 from jaxddpg import Config  # noqa: E402
 from jaxddpg.config import replay_bytes  # noqa: E402
 from jaxddpg.loop import StepLog  # noqa: E402
@@ -35,9 +35,9 @@ def rss_mib() -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=60_000)
-    parser.add_argument("--chunk", type=int, default=5_000)
-    parser.add_argument("--runs", type=int, default=2)
+    parser.add_argument("--steps", type=count, default=60_000)
+    parser.add_argument("--chunk", type=count, default=5_000)
+    parser.add_argument("--runs", type=count, default=2)
     args = parser.parse_args()
 
     config = Config(total_steps=args.steps, chunk_steps=args.chunk)

@@ -19,7 +19,7 @@ use_cpu_cores()
 
 import jax  # noqa: E402
 
-from benchmarks.common import RESULTS, table, write  # noqa: E402
+from benchmarks.common import count, RESULTS, table, write  # noqa: E402
 from jaxddpg import Config  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
@@ -31,9 +31,9 @@ def _seconds(config: Config, keys) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, nargs="+", default=[1, 4, 16, 64])
-    parser.add_argument("--steps", type=int, default=500, help="env steps per run")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--runs", type=count, nargs="+", default=[1, 4, 16, 64])
+    parser.add_argument("--steps", type=count, default=500, help="env steps per run")
+    parser.add_argument("--repeats", type=count, default=3)
     args = parser.parse_args()
 
     config = Config(total_steps=args.steps, chunk_steps=args.steps, learning_starts=0, buffer_size=50_000)

@@ -20,7 +20,7 @@ use_cpu_cores()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import RESULTS, table, write  # noqa: E402
+from benchmarks.common import count, RESULTS, table, write  # noqa: E402
 from jaxddpg import Config  # noqa: E402
 from jaxddpg.artifacts import config_dict  # noqa: E402
 from jaxddpg.episodes import episodes, moving_average, solve_step, solved_episode  # noqa: E402
@@ -30,10 +30,10 @@ from jaxddpg.runner import run  # noqa: E402
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=8)
-    parser.add_argument("--group", type=int, default=None, help="runs trained together (default: the device count)")
-    parser.add_argument("--total-steps", type=int, default=100_000)
-    parser.add_argument("--max-episodes", type=int, default=2000, help="a solve later than this counts as a failure")
+    parser.add_argument("--seeds", type=count, default=8)
+    parser.add_argument("--group", type=count, default=None, help="runs trained together (default: the device count)")
+    parser.add_argument("--total-steps", type=count, default=100_000)
+    parser.add_argument("--max-episodes", type=count, default=2000, help="a solve later than this counts as a failure")
     args = parser.parse_args()
     group = args.group or jax.device_count()
 

@@ -18,7 +18,7 @@ use_cpu_cores()
 
 import jax  # noqa: E402
 
-from benchmarks.common import table, write  # noqa: E402
+from benchmarks.common import count, table, write  # noqa: E402
 from jaxddpg import Config  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
@@ -27,9 +27,9 @@ SEEDS = (1, 2, 4, 8, 16, 32)
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=1000)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    parser.add_argument("--steps", type=count, default=1000)
+    parser.add_argument("--repeats", type=count, default=3)
+    parser.add_argument("--seeds", type=count, nargs="+", default=list(SEEDS))
     args = parser.parse_args()
 
     config = Config(total_steps=args.steps, chunk_steps=args.steps, learning_starts=0, buffer_size=100_000)

@@ -63,7 +63,11 @@ class Config:
     learning_starts: int = 1_000
     """Env steps of uniform random actions, filling the buffer, before the first update."""
     updates_per_step: int = 1
-    """Gradient updates after each env step (the seed: 1)."""
+    """Gradient updates after each env step that updates (the seed: 1)."""
+    update_every: int = 1
+    """Update after every k-th env step only (1: every step). With updates_per_step it sets
+    the updates per env step of all envs, updates_per_step / update_every, which many envs
+    per seed (PureJaxRL, FastTD3 layouts) usually run below or above 1."""
     max_episode_steps: int = 1000
     """Time limit of an episode in env steps (the Udacity notebooks: 1000)."""
     ball_velocity_bug: bool = True
@@ -88,11 +92,18 @@ def _fail(field: str, value, why: str):
     raise ValueError(f"Config.{field}={value!r}: {why}")
 
 
+def check_count(flag: str, value, low: int = 1) -> None:
+    """Refuses a CLI count below ``low`` (or not an int), naming the flag: 0 is never read as
+    "not given", which is None."""
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        raise ValueError(f"{flag}={value!r}: must be an integer >= {low}")
+
+
 def validate(c: Config) -> None:
     """Raises ValueError naming the first bad field."""
     ints = {
         "total_steps": 1, "num_envs": 1, "batch_size": 1, "buffer_size": 1, "learning_starts": 0,
-        "updates_per_step": 1, "max_episode_steps": 1, "chunk_steps": 1,
+        "updates_per_step": 1, "update_every": 1, "max_episode_steps": 1, "chunk_steps": 1,
     }
     for name, low in ints.items():
         v = getattr(c, name)

@@ -18,6 +18,7 @@ import tyro
 from envs import Tennis
 from envs.render import render_frames, write_gif
 from jaxddpg.artifacts import atomic_write, load_run
+from jaxddpg.config import check_count
 from jaxddpg.ddpg import apply, networks
 
 
@@ -56,10 +57,9 @@ def play(config, actor_vars, key: jax.Array, episodes: int):
 
 def main(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
-    if args.episodes < 1:
-        print(f"error: --episodes must be >= 1, got {args.episodes}", file=sys.stderr)
-        raise SystemExit(2)
     try:
+        check_count("--episodes", args.episodes, 1)
+        check_count("--seed", args.seed, 0)
         config, _, actor_vars = load_run(args.run)
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -73,16 +73,30 @@ class Chunks(NamedTuple):
     run: Callable
 
 
-def _record_episodes(carry: Carry, done, score):
-    """Pushes the episodes that ended this step (env order) into the 100-score ring."""
-    recent, episodes, solved = carry.recent, carry.episodes, carry.solved_episode
-    for e in range(done.shape[0]):  # num_envs is static and small
-        ended = done[e] > 0
-        recent = jnp.where(ended, recent.at[episodes % WINDOW].set(score[e]), recent)
-        episodes = episodes + ended.astype(jnp.int32)
-        avg = jnp.sum(recent) / WINDOW
-        newly = ended & (episodes >= WINDOW) & (avg >= SOLVED_AT - 1e-6) & (solved < 0)
-        solved = jnp.where(newly, episodes, solved)
+def record_episodes(recent, episodes, solved, done, score):
+    """Pushes the episodes that ended this step into the 100-score ring, in env order.
+
+    Vectorised over envs (no Python loop, so the traced step does not grow with num_envs):
+    the k-th episode to end this step is episode ``episodes + k``; its 100-episode window sum
+    is the ring's sum plus the running sum of (new score - the score that leaves the window).
+    recent: (100,) the ring; episodes, solved: int32 counts; done, score: (num_envs,).
+    Returns (recent, episodes, solved, the 100-episode average)."""
+    n_envs = done.shape[0]
+    ended = done > 0
+    rank = jnp.cumsum(ended.astype(jnp.int32)) - 1  # order among this step's episodes
+    count = jnp.sum(ended.astype(jnp.int32))
+    new = jnp.zeros((n_envs,), jnp.float32).at[jnp.where(ended, rank, n_envs)].set(score, mode="drop")
+    k = jnp.arange(n_envs)
+    valid = k < count
+    index = episodes + k  # 0-based episode numbers of this step's episodes
+    leaving = jnp.where(k >= WINDOW, new[jnp.maximum(k - WINDOW, 0)], recent[index % WINDOW])
+    window = jnp.sum(recent) + jnp.cumsum(jnp.where(valid, new - leaving, 0.0))
+    hit = valid & (index + 1 >= WINDOW) & (window / WINDOW >= SOLVED_AT - 1e-6)
+    solved = jnp.where((solved < 0) & jnp.any(hit), episodes + jnp.argmax(hit) + 1, solved)
+    # Only the last WINDOW of this step's episodes survive in the ring: each slot written once.
+    keep = valid & (k >= count - WINDOW)
+    recent = recent.at[jnp.where(keep, index % WINDOW, WINDOW)].set(new, mode="drop")
+    episodes = episodes + count
     avg = jnp.sum(recent) / jnp.maximum(jnp.minimum(episodes, WINDOW), 1)
     return recent, episodes, solved, avg
 
@@ -139,12 +153,12 @@ def make_chunks(c: Config) -> Chunks:
             keep = lambda n, o: jnp.where(ok, n, o)
             return jax.tree.map(keep, new, learner), jax.tree.map(lambda m: keep(m[-1], 0.0), metrics), ok
 
-        learning = (carry.step + 1 >= c.learning_starts) & (carry.diverged_step < 0)
+        learning = (carry.step + 1 >= c.learning_starts) & (carry.diverged_step < 0) & ((carry.step + 1) % c.update_every == 0)
         learner, metrics, ok = jax.lax.cond(learning, learn, lambda l: (l, zero_metrics, jnp.bool_(True)), carry.learner)
 
         done = nxt.done
         score = jnp.max(nxt.info["final_returns"], axis=-1)
-        recent, episodes, solved, avg = _record_episodes(carry, done, score)
+        recent, episodes, solved, avg = record_episodes(carry.recent, carry.episodes, carry.solved_episode, done, score)
         new = Carry(
             learner=learner,
             replay=buf,

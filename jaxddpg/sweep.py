@@ -27,7 +27,7 @@ from jax.experimental import multihost_utils
 
 from jaxddpg import artifacts, report
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import SEED_HYPERPARAMETERS, Config
+from jaxddpg.config import SEED_HYPERPARAMETERS, Config, check_count
 from jaxddpg.ddpg import Hyper
 from jaxddpg.devices import use_cpu_cores
 from jaxddpg.episodes import episodes, moving_average, post_solve_stability, solve_step, solved_episode
@@ -85,21 +85,29 @@ class Args:
     process_id: int = 0
 
 
+def check_args(args: Args) -> None:
+    """Every count on the command line, checked before anything starts: None is "not given",
+    0 and negative values are refused with the flag named."""
+    for flag, value, low in (("--seeds", args.seeds, 1), ("--total-steps", args.total_steps, 1),
+                             ("--checkpoint-every", args.checkpoint_every, 1), ("--num-processes", args.num_processes, 1),
+                             ("--process-id", args.process_id, 0)):
+        if value is not None:
+            check_count(flag, value, low)
+    if args.process_id >= args.num_processes:
+        raise ValueError(f"--process-id={args.process_id}: must be below --num-processes={args.num_processes}")
+
+
 def _spec(args: Args) -> dict:
     """The whole request, resolved: what a resumed sweep must match."""
     preset = PRESETS[args.preset] if args.preset else None
     base = Config().replace(**(preset.base if preset else {}))
-    steps = args.total_steps or (preset.total_steps if preset else base.total_steps)
+    steps = args.total_steps if args.total_steps is not None else (preset.total_steps if preset else base.total_steps)
     base = base.replace(total_steps=steps)
     grid_items = list(preset.grid if preset else ()) + list(args.grid)
     # a --grid key replaces the preset's values for that key
     by_key = {item.partition("=")[0].strip().replace("-", "_"): item for item in grid_items}
     grid = parse_grid(list(by_key.values()), base)
-    seeds = args.seeds or (preset.seeds if preset else 4)
-    if seeds < 1:
-        raise ValueError(f"--seeds={seeds}: must be >= 1")
-    if args.checkpoint_every < 1:
-        raise ValueError(f"--checkpoint-every={args.checkpoint_every}: must be >= 1")
+    seeds = args.seeds if args.seeds is not None else (preset.seeds if preset else 4)
     return {"preset": args.preset, "base": artifacts.config_dict(base), "grid": {k: [list(v) if isinstance(v, tuple) else v for v in vs] for k, vs in grid.items()},
             "seeds": seeds, "stop_when_solved": args.stop_when_solved}
 
@@ -217,6 +225,7 @@ def _prepare_here(out: Path, spec: dict, force: bool) -> bool:
 
 def sweep(args: Args) -> list[dict]:
     """Runs (or resumes) the sweep ``args`` describes; returns the aggregate table."""
+    check_args(args)
     spec = _spec(args)
     groups = _groups(spec)
     for g in groups:  # all of them before the first one allocates anything
@@ -267,6 +276,11 @@ def _write_outputs(out: Path, rows, scores, table, swept, preset: str | None) ->
 
 def main(argv: list[str] | None = None) -> list[dict]:
     args = tyro.cli(Args, args=argv)
+    try:
+        check_args(args)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2)
     if args.coordinator:
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     else:

@@ -19,7 +19,7 @@ import tyro
 
 from jaxddpg import artifacts
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import Config, replay_bytes
+from jaxddpg.config import Config, check_count, replay_bytes
 from jaxddpg.devices import use_cpu_cores
 from jaxddpg.episodes import episodes, moving_average, post_solve_stability, solved_episode
 from jaxddpg.runner import run
@@ -74,8 +74,8 @@ def summarise(log, scores, seed: int, config: Config, env_steps: int, wall: floa
 
 def _start(args: Args) -> tuple[Config, int, Path]:
     """(config, seed, out folder) of a new run, or of the stopped run that --resume names."""
-    if args.checkpoint_every < 1:
-        raise ValueError(f"--checkpoint-every={args.checkpoint_every}: must be >= 1")
+    check_count("--seed", args.seed, 0)
+    check_count("--checkpoint-every", args.checkpoint_every, 1)
     if args.resume is None:
         out = args.out or Path("runs") / f"train-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
         out = artifacts.prepare_out(out, args.force)
