@@ -21,8 +21,7 @@ import jax  # noqa: E402
 
 from benchmarks.common import count, table, write  # noqa: E402
 from jaxddpg import Config  # noqa: E402
-from jaxddpg.config import replay_bytes  # noqa: E402
-from jaxddpg.loop import StepLog  # noqa: E402
+from jaxddpg.loop import replay_bytes  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
 
@@ -42,9 +41,9 @@ def main() -> None:
 
     config = Config(total_steps=args.steps, chunk_steps=args.chunk)
     samples = []
-    run(config, jax.random.split(jax.random.PRNGKey(0), args.runs), progress=False, stop_when_solved=False,
-        on_chunk=lambda steps, _: samples.append((steps, rss_mib())))
-    log_bytes_per_step = args.runs * len(StepLog._fields) * 4 * config.num_envs
+    r = run(config, jax.random.split(jax.random.PRNGKey(0), args.runs), progress=False, stop_when_solved=False,
+            on_chunk=lambda steps, _: samples.append((steps, rss_mib())))
+    log_bytes_per_step = sum(x.nbytes for x in jax.tree.leaves(r.log)) / r.env_steps
     first, last = samples[0][1], samples[-1][1]
     expected_logs = log_bytes_per_step * (samples[-1][0] - samples[0][0]) / 2**20
     result = {"runs": args.runs, "buffer_size": config.buffer_size,

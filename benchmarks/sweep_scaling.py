@@ -21,6 +21,7 @@ import jax  # noqa: E402
 
 from benchmarks.common import count, RESULTS, table, write  # noqa: E402
 from jaxddpg import Config  # noqa: E402
+from jaxddpg.report import plot_scaling  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
 
@@ -58,32 +59,13 @@ def main() -> None:
     path = write("sweep_scaling", {"config": {"batch_size": config.batch_size, "hidden": list(config.hidden),
                                               "devices": jax.device_count()},
                                    "repeats": args.repeats, "settings": results})
-    _plot(results)
+    n = [r["runs"] for r in results]
+    plot_scaling(RESULTS / "sweep_scaling.png", n, {"one sharded program": [r["batched_steps_per_s"] for r in results],
+                                                   "runs one after another": [r["sequential_steps_per_s"] for r in results]},
+                 "runs", "env steps/s, all runs (1 update each)", f"jaxddpg sweep scaling, {jax.device_count()} CPU devices")
     print(table(["runs", "batched env steps/s", "sequential env steps/s", "batched / sequential",
                  "batched ms per run-step"], rows))
     print(f"wrote {path}")
-
-
-def _plot(results) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    n = [r["runs"] for r in results]
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(n, [r["batched_steps_per_s"] for r in results], "o-", label="one sharded program")
-    ax.plot(n, [r["sequential_steps_per_s"] for r in results], "s--", label="runs one after another")
-    ax.set_xscale("log", base=2)
-    ax.set_xticks(n, [str(x) for x in n])
-    ax.set_xlabel("runs")
-    ax.set_ylabel("env steps/s, all runs (1 update each)")
-    ax.set_ylim(0, None)
-    ax.legend()
-    ax.set_title(f"jaxddpg sweep scaling, {jax.device_count()} CPU devices")
-    fig.tight_layout()
-    fig.savefig(RESULTS / "sweep_scaling.png", dpi=110)
-    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,8 @@
 """The Unity ML-Agents v0.4 "Tennis" task (the Udacity DRLND build) as a pure JAX environment.
 
 Every published Tennis result was obtained on that Unity build; this module reproduces its
-rules exactly and its physics closely, so scores are comparable (reference:
-``shared/tennis_spec.md``, Part A).
+rules exactly and its physics closely, so scores are comparable (sources, decisions and
+validation: ``docs/fidelity.md``).
 
 Exact (read from the C# scripts, prefab and project settings):
   * 1 env step = 5 physics sub-steps of 0.02 s, the action repeated on each; gravity -9.81.
@@ -21,7 +21,7 @@ Exact (read from the C# scripts, prefab and project settings):
     default (``ball_velocity_bug=True``), the v0.7+ fix is an option.
   * Reset: MatchReset + AgentReset every episode (a fresh random serve).
 
-Approximated (PhysX's iterative solver cannot be reproduced bit for bit; the spec expects
+Approximated (PhysX's iterative solver cannot be reproduced bit for bit; the aim is
 statistical agreement):
   * Contacts are resolved once per sub-step after semi-implicit Euler integration: a two-body
     normal impulse between ball and racket (restitution 1, frictionless, no bounce below a
@@ -54,7 +54,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # mujoco's optional-warp import
     from brax.envs.base import Env, State, Wrapper
     from brax.envs.wrappers.training import VmapWrapper
 
-# --- physics constants (spec A3) -----------------------------------------------------------
+# --- physics constants (docs/fidelity.md) -----------------------------------------------------------
 DT = 0.02
 SUBSTEPS = 5
 GRAVITY = -9.81
@@ -394,6 +394,9 @@ class Tennis(Env):
         )
         done = (terminated | truncation).astype(jnp.float32)
         return state.replace(pipeline_state=ps, obs=obs, reward=reward, done=done, info=info)
+
+    num_agents = 2
+    """Rackets: A (left, row 0) and B (right, row 1)."""
 
     @property
     def observation_size(self) -> int:

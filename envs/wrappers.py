@@ -14,12 +14,12 @@ from envs.tennis import Env, State, Tennis, Wrapper, VmapWrapper
 
 
 class AutoReset(Wrapper):
-    """Starts a new random serve whenever an episode ends.
+    """Starts a new random episode (for Tennis, a new serve) whenever an episode ends.
 
     After a step with ``done == 1``: ``obs``, ``pipeline_state``, ``info["returns"]`` and
     ``info["steps"]`` belong to the new episode; ``reward``, ``done``, ``info["terminated"]`` and
-    ``info["truncation"]`` describe the finished transition; ``info["final_obs"]`` (2, 24),
-    ``info["final_returns"]`` (2,) and ``info["final_steps"]`` hold the finished episode's
+    ``info["truncation"]`` describe the finished transition; ``info["final_obs"]`` (agents,
+    obs_size), ``info["final_returns"]`` (agents,) and ``info["final_steps"]`` hold the finished episode's
     last observation, return and length (on steps that end nothing they equal the live ones).
     """
 
@@ -56,12 +56,15 @@ class AutoReset(Wrapper):
         return state.replace(info=info)
 
 
-def make_vec_env(num_envs: int, **tennis_kwargs) -> Env:
-    """``num_envs`` auto-resetting Tennis envs stepped as one: obs (num_envs, 2, 24).
+def make_vec_env(num_envs: int, env: Env | None = None, **tennis_kwargs) -> Env:
+    """``num_envs`` auto-resetting copies of ``env`` (default ``Tennis(**tennis_kwargs)``)
+    stepped as one: obs (num_envs, agents, obs_size).
 
     ``reset(key)`` splits one key into ``num_envs``; ``step(state, action)`` takes actions of
-    shape (num_envs, 2, 2).
+    shape (num_envs, agents, action_size).
     """
     if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
         raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
-    return VmapWrapper(AutoReset(Tennis(**tennis_kwargs)), batch_size=num_envs)
+    if env is not None and tennis_kwargs:
+        raise ValueError(f"Tennis options {sorted(tennis_kwargs)} given with an env")
+    return VmapWrapper(AutoReset(env if env is not None else Tennis(**tennis_kwargs)), batch_size=num_envs)

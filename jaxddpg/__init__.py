@@ -1,6 +1,7 @@
-"""jaxddpg: pure-JAX vectorised DDPG for the two-agent Tennis task."""
+"""jaxddpg: pure-JAX, vectorised multi-agent actor-critic training (DDPG, TD3, MADDPG) for the
+two-agent Tennis task and other multi-agent JAX envs."""
+from jaxddpg.agents import AGENTS, Agent, Spec
 from jaxddpg.config import Config
-from jaxddpg.ddpg import Hyper
 from jaxddpg.loop import make_chunks, make_train
 
-__all__ = ["Config", "Hyper", "make_chunks", "make_train"]
+__all__ = ["AGENTS", "Agent", "Config", "Spec", "make_chunks", "make_train"]

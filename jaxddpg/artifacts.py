@@ -1,8 +1,8 @@
 """What a training run leaves in its output folder, and reading it back.
 
-results.json (summary, config, seed), scores.csv, scores.png (the seed's Figure 2), and the
-trained networks as flax msgpack (actor.msgpack, critic.msgpack). Files are written to a
-temporary name and renamed, so a crash never leaves a half-written file.
+results.json (summary, config, seed), scores.csv, and the trained networks as flax msgpack
+(actor.msgpack, critic.msgpack: the variables the algorithm's ``export`` names). Files are
+written to a temporary name and renamed, so a crash never leaves a half-written file.
 """
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ import numpy as np
 from flax import serialization
 
 from jaxddpg.config import Config
-from jaxddpg.ddpg import init_learner
 from jaxddpg.episodes import moving_average
 
 RESULTS = "results.json"
@@ -49,6 +48,7 @@ def config_dict(c: Config) -> dict:
 
 
 def config_from_dict(d: dict) -> Config:
+    """A saved config; fields added since it was saved take their defaults."""
     fields = {f.name for f in dataclasses.fields(Config)}
     unknown = set(d) - fields
     if unknown:
@@ -65,47 +65,27 @@ def write_scores_csv(path: Path, scores: np.ndarray, lengths: np.ndarray) -> Non
     atomic_write(path, buf.getvalue())
 
 
-def plot_scores(path: Path, scores: np.ndarray, title: str) -> None:
-    """The seed's Figure 2: per-episode scores, their 100-episode average and the 0.5 line."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    x = np.arange(1, len(scores) + 1)
-    ax.plot(x, scores, lw=0.7, alpha=0.6, label="episode score (max over agents)")
-    ax.plot(x, moving_average(scores), lw=2, label="100-episode average")
-    ax.axhline(0.5, color="k", ls="--", lw=1, label="solved (0.5)")
-    ax.set_xlabel("episode")
-    ax.set_ylabel("score")
-    ax.set_title(title)
-    ax.legend(loc="upper left")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write(path, buf.getvalue())
+def save_networks(out: Path, exported: dict) -> None:
+    """Each of an agent's exported variable trees (``{"actor": ..., "critic": ...}``) as NAME.msgpack."""
+    for name, tree in exported.items():
+        atomic_write(Path(out) / f"{name}.msgpack", serialization.to_bytes(jax.tree.map(np.asarray, tree)))
 
 
-def save_networks(out: Path, learner) -> None:
-    host = jax.tree.map(np.asarray, learner)
-    atomic_write(Path(out) / "actor.msgpack", serialization.to_bytes(host.actor))
-    atomic_write(Path(out) / "critic.msgpack", serialization.to_bytes(host.critic))
-
-
-def load_run(run_dir: Path):
-    """(config, results dict, actor variables) of a finished run folder."""
-    run_dir = Path(run_dir)
-    results_path, actor_path = run_dir / RESULTS, run_dir / "actor.msgpack"
-    for p in (results_path, actor_path):
-        if not p.is_file():
-            raise FileNotFoundError(f"{p} not found: --run must be a folder written by python -m jaxddpg.train")
+def load_run(run_dir: Path) -> tuple[Config, dict]:
+    """(config, results dict) of a finished run folder."""
+    results_path = Path(run_dir) / RESULTS
+    if not results_path.is_file():
+        raise FileNotFoundError(f"{results_path} not found: --run must be a folder written by python -m jaxddpg.train")
     results = json.loads(results_path.read_text())
-    config = config_from_dict(results["config"])
-    template = init_learner(jax.random.PRNGKey(0), config).actor
+    return config_from_dict(results["config"]), results
+
+
+def load_networks(run_dir: Path, name: str, template):
+    """The variables saved as NAME.msgpack, restored into ``template``'s structure."""
+    path = Path(run_dir) / f"{name}.msgpack"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: --run must be a folder written by python -m jaxddpg.train")
     try:
-        actor = serialization.from_bytes(template, actor_path.read_bytes())
+        return serialization.from_bytes(template, path.read_bytes())
     except Exception as e:  # msgpack raises several types for corrupt or mismatched files
-        raise ValueError(f"{actor_path} does not hold an actor for this run's config (hidden={config.hidden}, norm={config.norm}): {e}") from e
-    return config, results, actor
+        raise ValueError(f"{path} does not hold the {name} of this run's config: {e}") from e

@@ -3,75 +3,101 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+
+import numpy as np
+from collections import namedtuple
+from dataclasses import dataclass, field
+from functools import cache
 
 NORMS = ("none", "layer", "batch")
 NOISES = ("ou", "gaussian")
 
 
+def traced(default: float, *, algorithms: tuple[str, ...] | None = None):
+    """A hyperparameter that changes no array shape: a traced scalar of the compiled program, so
+    a sweep's values of it share one compile. ``algorithms``: the ones that read it (None: all)."""
+    return field(default=default, metadata={"traced": True, "algorithms": algorithms})
+
+
 @dataclass(frozen=True)
 class Config:
-    """Shared DDPG on Tennis: one actor-critic drives both rackets, one replay buffer.
+    """One training: an algorithm (``jaxddpg.agents``) on a multi-agent env (``envs.registry``).
 
-    Defaults keep the seed write-up's batch 512, buffer 1e6, gamma 0.99, lr critic 1e-3, OU
-    theta 0.15, 64-64 networks with batch norm and one update per env step. They change what
-    kept runs here from solving (README, "Learning"; ``SEED_HYPERPARAMETERS`` has the seed's):
-    no L2 weight decay (the seed's 1e-4 collapsed most runs), OU noise decaying from sigma 0.3
-    by 0.9999 per env step to a floor of 5% (constant noise capped the average near 0.2),
-    tau 2e-2 and lr actor 1e-3 (picked while the seed's full set, weight decay included,
-    collapsed; the seed's tau and lr without its weight decay are untested), and 1000
-    uniform-random warm-up steps.
+    The default is shared DDPG on Tennis: one actor-critic drives both rackets. Defaults keep
+    the write-up's batch 512, buffer 1e6, gamma 0.99, lr critic 1e-3, OU theta 0.15, 64-64
+    networks with batch norm and one update per env step. They change what kept runs here from
+    solving (docs/results.md; ``WRITEUP_HYPERPARAMETERS`` has the write-up's): no L2 weight
+    decay (its 1e-4 collapsed most runs), OU noise decaying from sigma 0.3 by 0.9999 per env
+    step to a floor of 5% (constant noise capped the average near 0.2), tau 2e-2 and lr actor
+    1e-3, and 1000 uniform-random warm-up steps.
+
+    Fields made with ``traced(...)`` are traced scalars (``Config.hyper()``): a sweep over
+    them shares one compiled program. Every other field changes a shape or the program.
     """
 
+    algorithm: str = "ddpg"
+    """Learner: ddpg (one actor-critic shared by all agents), ddpg-independent (one per agent,
+    each on its own observation), maddpg (per-agent actors, centralised critics), td3 (shared,
+    twin critics, target smoothing, delayed actor)."""
+    env: str = "tennis"
+    """Multi-agent env: tennis (Unity ML-Agents v0.4 Tennis) or mpe-spread (JaxMARL's MPE
+    simple_spread with continuous actions; needs the ``mpe`` extra)."""
     total_steps: int = 300_000
-    """Env-step budget per seed (each env step moves both rackets once, in every parallel env)."""
+    """Env-step budget per seed (each env step moves every agent once, in every parallel env)."""
     num_envs: int = 1
-    """Parallel envs per seed (the seed ran 1); each env step adds 2 x num_envs transitions."""
+    """Parallel envs per seed (the write-up ran 1)."""
     batch_size: int = 512
-    """Minibatch of transitions per update."""
+    """Minibatch per update: agent transitions for shared learners, joint env steps otherwise."""
     buffer_size: int = 1_000_000
-    """Replay ring-buffer capacity in transitions (one per agent per env step)."""
-    gamma: float = 0.99
+    """Replay capacity in agent transitions; it stores buffer_size // agents joint env steps."""
+    gamma: float = traced(0.99)
     """Discount factor."""
-    lr_actor: float = 1e-3
-    """Adam learning rate of the actor (the seed: 5e-4)."""
-    lr_critic: float = 1e-3
+    lr_actor: float = traced(1e-3)
+    """Adam learning rate of the actor (the write-up: 5e-4)."""
+    lr_critic: float = traced(1e-3)
     """Adam learning rate of the critic."""
-    weight_decay: float = 0.0
+    weight_decay: float = traced(0.0)
     """L2 weight decay of the critic, added to its gradient as torch Adam's weight_decay does
-    (the seed: 1e-4, which made most runs here collapse to a racket that never touches the ball)."""
-    tau: float = 2e-2
+    (the write-up: 1e-4, which made most runs here collapse to a racket that never touches the ball)."""
+    tau: float = traced(2e-2)
     """Soft target update rate, target <- tau * online + (1 - tau) * target after each update
-    (the seed: 1e-3)."""
-    grad_clip: float = 1.0
-    """Global-norm clip of the critic gradient (the seed clipped the critic); 0 disables it."""
+    (the write-up: 1e-3)."""
+    grad_clip: float = traced(1.0)
+    """Global-norm clip of the critic gradient (the write-up clipped the critic); 0 disables it."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden-layer widths of both the actor and the critic."""
     norm: str = "batch"
-    """Normalisation after the first hidden layer: none, layer, or batch (the seed's choice)."""
+    """Normalisation after the first hidden layer: none, layer, or batch (the write-up's choice)."""
     noise: str = "ou"
     """Exploration noise: ou (Ornstein-Uhlenbeck, per agent and per env) or gaussian."""
-    ou_theta: float = 0.15
+    ou_theta: float = traced(0.15)
     """OU mean reversion per env step."""
-    ou_sigma: float = 0.3
-    """OU (or Gaussian) noise scale (the seed: 0.2)."""
-    noise_decay: float = 0.9999
+    ou_sigma: float = traced(0.3)
+    """OU (or Gaussian) exploration noise scale (the write-up: 0.2)."""
+    noise_decay: float = traced(0.9999)
     """Noise scale multiplier per env step (1 keeps it constant); 0.9999 leaves 37% of the
     noise after 10k env steps and reaches the floor after 30k."""
-    noise_min: float = 0.05
+    noise_min: float = traced(0.05)
     """Floor of the decayed noise scale, as a fraction of the initial scale."""
+    policy_delay: int = 2
+    """td3: critic updates per actor and target update (Fujimoto et al. 2018: 2)."""
+    target_noise: float = traced(0.2, algorithms=("td3",))
+    """td3: std of the Gaussian noise on the target action (target policy smoothing)."""
+    target_noise_clip: float = traced(0.5, algorithms=("td3",))
+    """td3: the target noise is clipped to +-this."""
     learning_starts: int = 1_000
     """Env steps of uniform random actions, filling the buffer, before the first update."""
     updates_per_step: int = 1
-    """Gradient updates after each env step that updates (the seed: 1)."""
+    """Gradient updates after each env step that updates (the write-up: 1)."""
     update_every: int = 1
     """Update after every k-th env step only (1: every step). With updates_per_step it sets
     the updates per env step of all envs, updates_per_step / update_every, which many envs
     per seed (PureJaxRL, FastTD3 layouts) usually run below or above 1."""
-    max_episode_steps: int = 1000
-    """Time limit of an episode in env steps (the Udacity notebooks: 1000)."""
+    max_episode_steps: int | None = None
+    """Time limit of an episode in env steps (None: the env's own, Tennis 1000 as in the
+    Udacity notebooks, MPE 25)."""
     ball_velocity_bug: bool = True
-    """Use the Udacity build's observation, whose entries 6-7 repeat the racket's velocity."""
+    """tennis: use the Udacity build's observation, whose entries 6-7 repeat the racket's velocity."""
     chunk_steps: int = 5_000
     """Env steps per compiled chunk: progress, early stop and checkpoints happen between chunks."""
 
@@ -81,10 +107,37 @@ class Config:
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
 
+    def hyper(self):
+        """This config's traced hyperparameters for its algorithm, as float32 scalars."""
+        return hyper_type(self.algorithm)(*(np.float32(getattr(self, f)) for f in traced_fields(self.algorithm)))
 
-SEED_HYPERPARAMETERS = {"lr_actor": 5e-4, "tau": 1e-3, "ou_sigma": 0.2, "weight_decay": 1e-4, "noise_decay": 1.0,
-                        "noise_min": 0.0, "learning_starts": 256}
-"""The seed write-up's values where the defaults differ: ``Config(**SEED_HYPERPARAMETERS)``.
+
+def traced_fields(algorithm: str | None = None) -> tuple[str, ...]:
+    """The traced Config fields (that ``algorithm`` reads; None: of every algorithm)."""
+    out = []
+    for f in dataclasses.fields(Config):
+        if f.metadata.get("traced"):
+            users = f.metadata["algorithms"]
+            if algorithm is None or users is None or algorithm in users:
+                out.append(f.name)
+    return tuple(out)
+
+
+def field_algorithms(name: str) -> tuple[str, ...] | None:
+    """The algorithms a traced field applies to (None: every one, or not a traced field)."""
+    return next(f.metadata.get("algorithms") for f in dataclasses.fields(Config) if f.name == name)
+
+
+@cache
+def hyper_type(algorithm: str) -> type:
+    """The traced-hyperparameter record of ``algorithm``: a NamedTuple (a pytree, so a batch of
+    them vmaps and shards) whose fields are derived from the ``traced`` declarations."""
+    return namedtuple(f"Hyper_{algorithm.replace('-', '_')}", traced_fields(algorithm))
+
+
+WRITEUP_HYPERPARAMETERS = {"lr_actor": 5e-4, "tau": 1e-3, "ou_sigma": 0.2, "weight_decay": 1e-4, "noise_decay": 1.0,
+                           "noise_min": 0.0, "learning_starts": 256}
+"""The write-up's values where the defaults differ: ``Config(**WRITEUP_HYPERPARAMETERS)``.
 It learned once the buffer held one batch (512 transitions: 256 env steps)."""
 
 
@@ -103,16 +156,24 @@ def validate(c: Config) -> None:
     """Raises ValueError naming the first bad field."""
     ints = {
         "total_steps": 1, "num_envs": 1, "batch_size": 1, "buffer_size": 1, "learning_starts": 0,
-        "updates_per_step": 1, "update_every": 1, "max_episode_steps": 1, "chunk_steps": 1,
+        "updates_per_step": 1, "update_every": 1, "chunk_steps": 1, "policy_delay": 1,
     }
+    if c.max_episode_steps is not None:
+        ints["max_episode_steps"] = 1
     for name, low in ints.items():
         v = getattr(c, name)
         if not isinstance(v, int) or isinstance(v, bool):
             _fail(name, v, "must be an int")
         if v < low:
             _fail(name, v, f"must be >= {low}")
-    for name in ("gamma", "lr_actor", "lr_critic", "weight_decay", "tau", "grad_clip", "ou_theta",
-                 "ou_sigma", "noise_decay", "noise_min"):
+    from envs.registry import ENVS  # here, not at the top: the registries import this module
+    from jaxddpg.agents import AGENTS
+
+    if c.algorithm not in AGENTS:
+        _fail("algorithm", c.algorithm, f"unknown algorithm; expected one of {tuple(AGENTS)}")
+    if c.env not in ENVS:
+        _fail("env", c.env, f"unknown env; expected one of {tuple(ENVS)}")
+    for name in traced_fields():
         v = getattr(c, name)
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
             _fail(name, v, "must be a finite number")
@@ -123,7 +184,7 @@ def validate(c: Config) -> None:
             _fail(name, getattr(c, name), "must be > 0")
     if not 0.0 < c.tau <= 1.0:
         _fail("tau", c.tau, "must be in (0, 1]")
-    for name in ("weight_decay", "grad_clip", "ou_theta", "ou_sigma", "noise_min"):
+    for name in ("weight_decay", "grad_clip", "ou_theta", "ou_sigma", "noise_min", "target_noise", "target_noise_clip"):
         if getattr(c, name) < 0:
             _fail(name, getattr(c, name), "must be >= 0")
     if c.ou_theta > 1.0:
@@ -142,11 +203,6 @@ def validate(c: Config) -> None:
         _fail("ball_velocity_bug", c.ball_velocity_bug, "must be a bool")
     if c.batch_size > c.buffer_size:
         _fail("batch_size", c.batch_size, f"exceeds buffer_size={c.buffer_size}")
-    if 2 * c.num_envs > c.buffer_size:
-        _fail("buffer_size", c.buffer_size, f"cannot hold one env step of {c.num_envs} envs x 2 agents")
-
-
-def replay_bytes(c: Config) -> int:
-    """Memory of one seed's replay buffer: obs, next_obs (24 each), action (2), reward and the
-    two flags, float32."""
-    return c.buffer_size * (24 + 24 + 2 + 1 + 2) * 4
+    agents = ENVS[c.env].num_agents
+    if c.buffer_size // agents < c.num_envs:
+        _fail("buffer_size", c.buffer_size, f"cannot hold one env step of {c.num_envs} envs x {agents} agents")

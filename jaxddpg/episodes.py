@@ -1,9 +1,15 @@
-"""Per-episode results from per-step scan logs (host side, numpy)."""
+"""Per-episode results from per-step scan logs, and one run's summary (host side, numpy).
+
+The solve rule is the env's task (``envs.registry.Task``): for Tennis the first 100-episode
+average of the max-over-agents score that reaches 0.5.
+"""
 from __future__ import annotations
 
 import numpy as np
 
-from jaxddpg.loop import SOLVED_AT, WINDOW
+from envs.registry import Task
+
+TENNIS = Task()
 
 
 def episodes(done: np.ndarray, score: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -22,7 +28,7 @@ def solve_step(done: np.ndarray, solved: int | None) -> int | None:
     return int(np.searchsorted(np.cumsum(np.asarray(done).sum(-1)), solved)) + 1
 
 
-def moving_average(scores: np.ndarray, window: int = WINDOW) -> np.ndarray:
+def moving_average(scores: np.ndarray, window: int = TENNIS.window) -> np.ndarray:
     """Mean of the last ``window`` scores at each episode (fewer at the start)."""
     scores = np.asarray(scores, np.float64)
     csum = np.concatenate([[0.0], np.cumsum(scores)])
@@ -31,17 +37,46 @@ def moving_average(scores: np.ndarray, window: int = WINDOW) -> np.ndarray:
     return (csum[idx] - csum[lo]) / (idx - lo)
 
 
-def solved_episode(scores: np.ndarray, window: int = WINDOW, target: float = SOLVED_AT) -> int | None:
-    """1-based index of the last episode of the first full window averaging >= target."""
-    avg = moving_average(np.asarray(scores, np.float32), window)
-    hits = np.nonzero((np.arange(1, len(avg) + 1) >= window) & (avg >= target - 1e-6))[0]
+def solved_episode(scores: np.ndarray, task: Task = TENNIS) -> int | None:
+    """1-based index of the last episode of the first full window averaging >= the target."""
+    if task.target is None:
+        return None
+    avg = moving_average(np.asarray(scores, np.float32), task.window)
+    hits = np.nonzero((np.arange(1, len(avg) + 1) >= task.window) & (avg >= task.target - 1e-6))[0]
     return int(hits[0]) + 1 if len(hits) else None
 
 
-def post_solve_stability(scores: np.ndarray, window: int = WINDOW, target: float = SOLVED_AT) -> float | None:
-    """Share of the full windows after solving that still average >= target."""
-    first = solved_episode(scores, window, target)
+def post_solve_stability(scores: np.ndarray, task: Task = TENNIS) -> float | None:
+    """Share of the full windows after solving that still average >= the target."""
+    first = solved_episode(scores, task)
     if first is None:
         return None
-    avg = moving_average(scores, window)[first:]
-    return float(np.mean(avg >= target - 1e-6)) if len(avg) else 1.0
+    avg = moving_average(scores, task.window)[first:]
+    return float(np.mean(avg >= task.target - 1e-6)) if len(avg) else 1.0
+
+
+def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, seconds_at) -> tuple[dict, np.ndarray, np.ndarray]:
+    """One run's summary (what results.json and a sweep's summary.csv hold), its episode
+    scores and lengths. ``log``: one run's StepLog (steps, ...); ``seconds_at(step)``: the
+    wall-clock from the start to env step ``step`` (``RunResult.seconds_at``)."""
+    scores, lengths = episodes(log.done, log.score, log.length)
+    avg = moving_average(scores, task.window) if len(scores) else np.zeros(0)
+    solved = solved_episode(scores, task)
+    step = solve_step(log.done, solved)
+    updated = np.asarray(log.updated, bool)
+    last = lambda name: float(np.mean(np.asarray(log.metrics[name])[updated][-1])) if updated.any() else None
+    summary = {
+        "solved_episode": solved,
+        "episodes": int(len(scores)),
+        "final_avg100": round(float(avg[-1]), 4) if len(avg) else None,
+        "max_avg100": round(float(avg.max()), 4) if len(avg) else None,
+        "post_solve_stability": post_solve_stability(scores, task),
+        "env_steps": int(env_steps),
+        "wall_seconds": round(wall, 2),
+        "compile_seconds": round(compile_s, 2),
+        "seconds_to_solve": None if step is None else round(float(seconds_at(step)), 2),
+        "env_steps_per_second": round(env_steps / max(wall - compile_s, 1e-9), 1),
+        "final_critic_loss": last("critic_loss"),
+        "final_q_mean": last("q_mean"),
+    }
+    return summary, scores, lengths

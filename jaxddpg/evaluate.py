@@ -1,7 +1,8 @@
-"""``python -m jaxddpg.evaluate --run DIR``: play a trained actor without noise, write a GIF.
+"""``python -m jaxddpg.evaluate --run DIR``: play a trained policy without noise, write a GIF.
 
-Plays ``--episodes`` full episodes (vmapped, each from a fresh serve), prints the mean
-Udacity score (max over agents), and renders the first one to ``DIR/match.gif``.
+Any algorithm's saved run: plays ``--episodes`` full episodes (vmapped, each from a fresh
+start), prints the mean episode score under the env's task (Tennis: the Udacity score, max
+over agents), and for Tennis renders the first one to ``DIR/match.gif``.
 """
 from __future__ import annotations
 
@@ -15,11 +16,10 @@ import jax.numpy as jnp
 import numpy as np
 import tyro
 
-from envs import Tennis
 from envs.render import render_frames, write_gif
-from jaxddpg.artifacts import atomic_write, load_run
+from jaxddpg.artifacts import atomic_write, load_networks, load_run
 from jaxddpg.config import check_count
-from jaxddpg.ddpg import apply, networks
+from jaxddpg.loop import build
 
 
 @dataclass(frozen=True)
@@ -38,21 +38,29 @@ class Args:
 
 def play(config, actor_vars, key: jax.Array, episodes: int):
     """Deterministic-policy episodes: scores (episodes,), lengths, and episode 0's states."""
-    env = Tennis(ball_velocity_bug=config.ball_velocity_bug, max_steps=config.max_episode_steps)
-    actor = networks(config)[0]
+    env, task, _, agent = build(config)
+    steps = env.max_steps
 
     def episode(k):
         def body(s, _):
-            nxt = env.step(s, apply(actor, actor_vars, s.obs)[0])
+            nxt = env.step(s, agent.policy(actor_vars, s.obs))
             nxt = jax.tree.map(lambda n, o: jnp.where(s.done > 0, o, n), nxt, s)  # hold the end
             return nxt, nxt.pipeline_state
 
-        final, traj = jax.lax.scan(body, env.reset(k), None, length=config.max_episode_steps)
-        return final.info["returns"].max(), final.info["steps"], traj
+        final, traj = jax.lax.scan(body, env.reset(k), None, length=steps)
+        return task.episode_score(final.info["returns"]), final.info["steps"], traj
 
     scores, lengths, traj = jax.jit(jax.vmap(episode))(jax.random.split(key, episodes))
     first = jax.tree.map(lambda x: np.asarray(x[0, : int(lengths[0])]), traj)
     return np.asarray(scores), np.asarray(lengths), first
+
+
+def load_policy(run_dir: Path):
+    """(config, actor variables) of a finished run, for any algorithm."""
+    config, _ = load_run(run_dir)
+    agent = build(config).agent
+    template = agent.export(agent.init(jax.random.PRNGKey(0)))["actor"]
+    return config, load_networks(run_dir, "actor", template)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -60,17 +68,18 @@ def main(argv: list[str] | None = None) -> dict:
     try:
         check_count("--episodes", args.episodes, 1)
         check_count("--seed", args.seed, 0)
-        config, _, actor_vars = load_run(args.run)
+        config, actor_vars = load_policy(args.run)
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     scores, lengths, first = play(config, actor_vars, jax.random.PRNGKey(args.seed), args.episodes)
-    gif = write_gif(render_frames(first), args.gif or Path(args.run) / "match.gif")
-    summary = {"episodes": args.episodes, "mean_score": float(scores.mean()), "median_score": float(np.median(scores)),
-               "mean_length": float(lengths.mean()), "gif": str(gif)}
+    gif = write_gif(render_frames(first), args.gif or Path(args.run) / "match.gif") if config.env == "tennis" else None
+    summary = {"algorithm": config.algorithm, "env": config.env, "episodes": args.episodes, "mean_score": float(scores.mean()),
+               "median_score": float(np.median(scores)), "mean_length": float(lengths.mean()),
+               "gif": None if gif is None else str(gif)}
     atomic_write(Path(args.run) / "evaluation.json", json.dumps(summary, indent=2) + "\n")
     print(f"{args.episodes} episodes without noise: mean score {scores.mean():.3f} "
-          f"(median {np.median(scores):.3f}), mean length {lengths.mean():.1f} steps; GIF: {gif}")
+          f"(median {np.median(scores):.3f}), mean length {lengths.mean():.1f} steps" + (f"; GIF: {gif}" if gif else ""))
     return summary
 
 

@@ -1,9 +1,10 @@
 """Sweep grids: parsing ``key=v1,v2`` strings and expanding them into compiled groups of runs.
 
-A field of ``Hyper`` (learning rates, tau, gamma, noise...) is traced: all its values share one
-compiled program, as rows of the vmapped runs axis. Any other Config field changes an array
-shape or the program itself (hidden widths, batch size, buffer size, envs, norm), so each of
-its values is a separate static group, compiled once and run after the previous one.
+A field declared ``traced`` on the Config (learning rates, tau, gamma, noise...) is traced: all
+its values share one compiled program, as rows of the vmapped runs axis. Any other Config
+field changes an array shape or the program itself (algorithm, env, hidden widths, batch
+size, buffer size, envs, norm), so each of its values is a separate static group, compiled
+once and run after the previous one.
 """
 from __future__ import annotations
 
@@ -12,10 +13,9 @@ import itertools
 import typing
 from dataclasses import dataclass
 
-from jaxddpg.config import Config
-from jaxddpg.ddpg import Hyper
+from jaxddpg.config import Config, field_algorithms, traced_fields
 
-TRACED = tuple(Hyper.__dataclass_fields__)
+TRACED = traced_fields()
 FIELDS = {f.name: f for f in dataclasses.fields(Config)}
 _TYPES = typing.get_type_hints(Config)
 
@@ -96,5 +96,9 @@ def expand(grid: dict[str, list], base: Config) -> list[Group]:
                 config.replace(**s)
             except ValueError as e:
                 raise ValueError(f"--grid combination {static | s}: {e}") from None
+        for k in traced_keys:
+            users = field_algorithms(k)
+            if users is not None and config.algorithm not in users:
+                raise ValueError(f"--grid {k}: applies to algorithm {', '.join(users)} only, not to {config.algorithm}")
         groups.append(Group(i, config, static, settings))
     return groups

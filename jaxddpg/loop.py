@@ -1,4 +1,8 @@
-"""The training loop: acting, noise, replay, updates and episode bookkeeping in one lax.scan.
+"""The training loop: acting, replay, updates and episode bookkeeping in one lax.scan.
+
+It takes an agent (``jaxddpg.agents``) and a multi-agent env (``envs.registry``) and holds
+nothing algorithm- or env-specific: shapes come from the env, the score and solve rule from
+its task.
 
 ``make_train(config)`` returns ``train(key, hyper=None) -> (carry, log)``, pure and jittable;
 ``jax.vmap(train)(keys)`` runs independent seeds (they never share data or gradients).
@@ -8,35 +12,34 @@ numbers of one long scan.
 """
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
 from envs import make_vec_env
-from jaxddpg import noise, replay
+from envs.registry import ENVS, Task
+from envs.registry import make as make_env
+from jaxddpg import replay
+from jaxddpg.agents import AGENTS, Agent, Spec
 from jaxddpg.config import Config
-from jaxddpg.ddpg import Hyper, Learner, act, init_learner, update
-
-WINDOW = 100
-SOLVED_AT = 0.5  # float32 sums of 0.1s can land just under: both checks allow 1e-6
 
 
 @struct.dataclass
 class Carry:
     """Everything one seed's run needs between env steps.
 
-    env_state: the auto-reset env batch (num_envs); noise: (num_envs, 2, 2);
-    recent: (100,) the last episode scores (ring); episodes, step, solved_episode (-1 until
-    solved: the 1-based index of the last episode of the first 100-episode window averaging
-    >= 0.5); diverged_step (-1, or the env step whose update first gave a NaN or Inf: the
-    learner is then frozen at its last finite state, so the run cannot spread NaNs)."""
+    agent: the algorithm's state (networks, optimisers, exploration noise); env_state: the
+    auto-reset env batch (num_envs); recent: (window,) the last episode scores (ring);
+    episodes, step, solved_episode (-1 until solved: the 1-based index of the last episode of
+    the first window averaging >= the task's target); diverged_step (-1, or the env step
+    whose update first gave a NaN or Inf: the agent is then frozen at its last finite state,
+    so the run cannot spread NaNs)."""
 
-    learner: Learner
+    agent: Any
     replay: replay.Replay
     env_state: object
-    noise: jax.Array
     key: jax.Array
     step: jax.Array
     episodes: jax.Array
@@ -52,20 +55,17 @@ def _finite(tree) -> jax.Array:
 class StepLog(NamedTuple):
     """What each env step returns from the scan (a leading time axis once scanned).
 
-    done, score (the Udacity score: max over agents of the episode return), length:
-    (num_envs,) for the episodes that ended this step; avg100: the moving average after it;
-    updated: whether a gradient update ran; losses and Q statistics of the last update."""
+    done, score (the task's episode score, e.g. Tennis's max over agents of the episode
+    return), length: (num_envs,) for the episodes that ended this step; avg100: the moving
+    average after it; updated: whether a gradient update ran; metrics: the last update's
+    (the algorithm's losses and Q statistics; per agent for per-agent learners)."""
 
     done: jax.Array
     score: jax.Array
     length: jax.Array
     avg100: jax.Array
     updated: jax.Array
-    critic_loss: jax.Array
-    actor_loss: jax.Array
-    q_mean: jax.Array
-    q_max: jax.Array
-    q_min: jax.Array
+    metrics: dict
 
 
 class Chunks(NamedTuple):
@@ -73,14 +73,15 @@ class Chunks(NamedTuple):
     run: Callable
 
 
-def record_episodes(recent, episodes, solved, done, score):
-    """Pushes the episodes that ended this step into the 100-score ring, in env order.
+def record_episodes(recent, episodes, solved, done, score, task: Task):
+    """Pushes the episodes that ended this step into the score ring, in env order.
 
     Vectorised over envs (no Python loop, so the traced step does not grow with num_envs):
-    the k-th episode to end this step is episode ``episodes + k``; its 100-episode window sum
-    is the ring's sum plus the running sum of (new score - the score that leaves the window).
-    recent: (100,) the ring; episodes, solved: int32 counts; done, score: (num_envs,).
-    Returns (recent, episodes, solved, the 100-episode average)."""
+    the k-th episode to end this step is episode ``episodes + k``; its window sum is the
+    ring's sum plus the running sum of (new score - the score that leaves the window).
+    recent: (window,) the ring; episodes, solved: int32 counts; done, score: (num_envs,).
+    Returns (recent, episodes, solved, the window average)."""
+    window = task.window
     n_envs = done.shape[0]
     ended = done > 0
     rank = jnp.cumsum(ended.astype(jnp.int32)) - 1  # order among this step's episodes
@@ -89,81 +90,95 @@ def record_episodes(recent, episodes, solved, done, score):
     k = jnp.arange(n_envs)
     valid = k < count
     index = episodes + k  # 0-based episode numbers of this step's episodes
-    leaving = jnp.where(k >= WINDOW, new[jnp.maximum(k - WINDOW, 0)], recent[index % WINDOW])
-    window = jnp.sum(recent) + jnp.cumsum(jnp.where(valid, new - leaving, 0.0))
-    hit = valid & (index + 1 >= WINDOW) & (window / WINDOW >= SOLVED_AT - 1e-6)
-    solved = jnp.where((solved < 0) & jnp.any(hit), episodes + jnp.argmax(hit) + 1, solved)
-    # Only the last WINDOW of this step's episodes survive in the ring: each slot written once.
-    keep = valid & (k >= count - WINDOW)
-    recent = recent.at[jnp.where(keep, index % WINDOW, WINDOW)].set(new, mode="drop")
+    if task.target is not None:
+        leaving = jnp.where(k >= window, new[jnp.maximum(k - window, 0)], recent[index % window])
+        total = jnp.sum(recent) + jnp.cumsum(jnp.where(valid, new - leaving, 0.0))
+        hit = valid & (index + 1 >= window) & (total / window >= task.target - 1e-6)  # float sums of 0.1s: 1e-6
+        solved = jnp.where((solved < 0) & jnp.any(hit), episodes + jnp.argmax(hit) + 1, solved)
+    # Only the last `window` of this step's episodes survive in the ring: each slot written once.
+    keep = valid & (k >= count - window)
+    recent = recent.at[jnp.where(keep, index % window, window)].set(new, mode="drop")
     episodes = episodes + count
-    avg = jnp.sum(recent) / jnp.maximum(jnp.minimum(episodes, WINDOW), 1)
+    avg = jnp.sum(recent) / jnp.maximum(jnp.minimum(episodes, window), 1)
     return recent, episodes, solved, avg
 
 
-def make_chunks(c: Config) -> Chunks:
-    env = make_vec_env(c.num_envs, ball_velocity_bug=c.ball_velocity_bug, max_steps=c.max_episode_steps)
-    process = noise.PROCESSES[c.noise]
-    zero_metrics = {k: jnp.float32(0.0) for k in ("critic_loss", "actor_loss", "q_mean", "q_max", "q_min")}
+def spec_of(env, num_envs: int) -> Spec:
+    return Spec(num_agents=env.num_agents, obs_size=env.observation_size, action_size=env.action_size, num_envs=num_envs)
 
-    def init(key: jax.Array, hyper: Hyper | None = None) -> Carry:
+
+class Parts(NamedTuple):
+    env: Any
+    task: Task
+    spec: Spec
+    agent: Agent
+
+
+def build(c: Config, agent: Agent | None = None, env=None, task: Task | None = None) -> Parts:
+    """The env (one, unbatched), task, spec and agent of ``c``: those ``c`` names
+    (``c.env``, ``c.algorithm``) unless given."""
+    env = env if env is not None else make_env(c.env, c.ball_velocity_bug, c.max_episode_steps)
+    task = task if task is not None else ENVS[c.env].task
+    spec = spec_of(env, c.num_envs)
+    return Parts(env, task, spec, agent if agent is not None else AGENTS[c.algorithm](c, spec))
+
+
+def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | None = None) -> Chunks:
+    """The scanned training step of ``c`` with the parts ``build`` gives."""
+    env, task, spec, agent = build(c, agent, env, task)
+    vec = make_vec_env(c.num_envs, env)
+    rows = c.buffer_size // spec.num_agents
+
+    def init(key: jax.Array, hyper=None) -> Carry:
         del hyper  # nothing at init depends on traced hyperparameters
-        k_learner, k_env, k_run = jax.random.split(key, 3)
+        k_agent, k_env, k_run = jax.random.split(key, 3)
         return Carry(
-            learner=init_learner(k_learner, c),
-            replay=replay.init(c.buffer_size),
-            env_state=env.reset(k_env),
-            noise=jnp.zeros((c.num_envs, 2, 2), jnp.float32),
+            agent=agent.init(k_agent),
+            replay=replay.init(rows, spec.num_agents, spec.obs_size, spec.action_size),
+            env_state=vec.reset(k_env),
             key=k_run,
             step=jnp.int32(0),
             episodes=jnp.int32(0),
-            recent=jnp.zeros((WINDOW,), jnp.float32),
+            recent=jnp.zeros((task.window,), jnp.float32),
             solved_episode=jnp.int32(-1),
             diverged_step=jnp.int32(-1),
         )
 
-    def env_step(carry: Carry, hyper: Hyper) -> tuple[Carry, StepLog]:
+    def learn(agent_state, buf, key, hyper):
+        def one(s, k):
+            return agent.update(s, agent.sample(buf, k, c.batch_size), jax.random.fold_in(k, 1), hyper)
+
+        new, metrics = jax.lax.scan(one, agent_state, jax.random.split(key, c.updates_per_step))
+        ok = _finite((new, metrics))
+        keep = lambda n, o: jnp.where(ok, n, o)
+        return jax.tree.map(keep, new, agent_state), jax.tree.map(lambda m: keep(m[-1], 0.0), metrics), ok
+
+    def env_step(carry: Carry, hyper) -> tuple[Carry, StepLog]:
         key, k_noise, k_random, k_update = jax.random.split(carry.key, 4)
         state = carry.env_state
-        scale = noise.scale(carry.step, hyper.noise_decay, hyper.noise_min)
-        x = process(carry.noise, k_noise, hyper.ou_theta, hyper.ou_sigma * scale)
-        policy = jnp.clip(act(carry.learner, state.obs, c) + x, -1.0, 1.0)
+        first = state.info["steps"] == 0
+        policy, agent_state = agent.act(carry.agent, state.obs, first, k_noise, hyper, True)
         # Warm-up: uniform random actions fill the buffer before the first update.
         uniform = jax.random.uniform(k_random, policy.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(carry.step < c.learning_starts, uniform, policy)
-        nxt = env.step(state, action)
-
-        flat = lambda a: a.reshape((2 * c.num_envs,) + a.shape[2:])
-        per_agent = lambda f: jnp.repeat(f, 2)
+        nxt = vec.step(state, action)
         buf = replay.add(carry.replay, replay.Transitions(
-            obs=flat(state.obs),
-            action=flat(action),
-            reward=flat(nxt.reward),
-            next_obs=flat(nxt.info["final_obs"]),
-            terminated=per_agent(nxt.info["terminated"]),
-            truncated=per_agent(nxt.info["truncation"]),
+            obs=state.obs, action=action, reward=nxt.reward, next_obs=nxt.info["final_obs"],
+            terminated=nxt.info["terminated"], truncated=nxt.info["truncation"],
         ))
 
-        def learn(learner):
-            def one(learner, k):
-                return update(learner, replay.sample(buf, k, c.batch_size), hyper, c)
-
-            new, metrics = jax.lax.scan(one, learner, jax.random.split(k_update, c.updates_per_step))
-            ok = _finite((new, metrics))
-            keep = lambda n, o: jnp.where(ok, n, o)
-            return jax.tree.map(keep, new, learner), jax.tree.map(lambda m: keep(m[-1], 0.0), metrics), ok
-
         learning = (carry.step + 1 >= c.learning_starts) & (carry.diverged_step < 0) & ((carry.step + 1) % c.update_every == 0)
-        learner, metrics, ok = jax.lax.cond(learning, learn, lambda l: (l, zero_metrics, jnp.bool_(True)), carry.learner)
-
+        zeros = jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype),
+                             jax.eval_shape(lambda: learn(agent_state, buf, k_update, hyper)[1]))
+        agent_state, metrics, ok = jax.lax.cond(learning, lambda s: learn(s, buf, k_update, hyper),
+                                                lambda s: (s, zeros, jnp.bool_(True)), agent_state)
         done = nxt.done
-        score = jnp.max(nxt.info["final_returns"], axis=-1)
-        recent, episodes, solved, avg = record_episodes(carry.recent, carry.episodes, carry.solved_episode, done, score)
+        score = task.episode_score(nxt.info["final_returns"])
+        recent, episodes, solved, avg = record_episodes(carry.recent, carry.episodes, carry.solved_episode, done, score, task)
         new = Carry(
-            learner=learner,
+            agent=agent_state,
             replay=buf,
             env_state=nxt,
-            noise=noise.reset_where(x, done),
             key=key,
             step=carry.step + 1,
             episodes=episodes,
@@ -171,21 +186,27 @@ def make_chunks(c: Config) -> Chunks:
             solved_episode=solved,
             diverged_step=jnp.where(ok, carry.diverged_step, carry.step),
         )
-        log = StepLog(done=done > 0, score=score, length=nxt.info["final_steps"], avg100=avg, updated=learning & ok, **metrics)
+        log = StepLog(done=done > 0, score=score, length=nxt.info["final_steps"], avg100=avg, updated=learning & ok, metrics=metrics)
         return new, log
 
-    def run(carry: Carry, hyper: Hyper | None, length: int) -> tuple[Carry, StepLog]:
-        hyper = Hyper.from_config(c) if hyper is None else hyper
+    def run(carry: Carry, hyper, length: int) -> tuple[Carry, StepLog]:
+        hyper = c.hyper() if hyper is None else hyper
         return jax.lax.scan(lambda cr, _: env_step(cr, hyper), carry, None, length=length)
 
     return Chunks(init=init, run=run)
 
 
-def make_train(c: Config) -> Callable:
+def make_train(c: Config, agent: Agent | None = None, env=None, task: Task | None = None) -> Callable:
     """``train(key, hyper=None) -> (carry, log)`` over ``c.total_steps`` env steps."""
-    chunks = make_chunks(c)
+    chunks = make_chunks(c, agent, env, task)
 
-    def train(key: jax.Array, hyper: Hyper | None = None):
+    def train(key: jax.Array, hyper=None):
         return chunks.run(chunks.init(key, hyper), hyper, c.total_steps)
 
     return train
+
+
+def replay_bytes(c: Config) -> int:
+    """Memory of one seed's replay buffer, from its shapes (``jax.eval_shape``, nothing allocated)."""
+    carry = jax.eval_shape(make_chunks(c).init, jax.random.PRNGKey(0))
+    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(carry.replay))

@@ -1,6 +1,6 @@
-"""Exploration noise whose state lives in the training carry (one per agent, per env).
+"""Exploration noise whose state lives in the agent's state (one per agent, per env).
 
-Ornstein-Uhlenbeck as the seed used it (unit time step): ``x <- x + theta * (mu - x) +
+Ornstein-Uhlenbeck as the write-up used it (unit time step): ``x <- x + theta * (mu - x) +
 sigma * N(0, 1)``, with mu = 0. Its stationary std is ``sigma / sqrt(2 theta - theta^2)``
 (about ``sigma / sqrt(2 theta)`` for small theta). The state is reset to 0 when an episode
 ends, so every rally starts with fresh, uncorrelated noise.
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 
 def ou_step(x: jax.Array, key: jax.Array, theta, sigma) -> jax.Array:
@@ -37,3 +38,27 @@ def stationary_std(theta: float, sigma: float) -> float:
 
 
 PROCESSES = {"ou": ou_step, "gaussian": gaussian}
+
+
+@struct.dataclass
+class Exploration:
+    """noise: (num_envs, agents, action_size) the process's state; step: int32, actions taken
+    (the decay's clock)."""
+
+    noise: jax.Array
+    step: jax.Array
+
+
+def init(num_envs: int, agents: int, action_size: int) -> Exploration:
+    return Exploration(noise=jnp.zeros((num_envs, agents, action_size), jnp.float32), step=jnp.int32(0))
+
+
+def explore(e: Exploration, action: jax.Array, first: jax.Array, key: jax.Array, hyper, kind: str):
+    """The noisy action, clipped to [-1, 1], and the advanced noise state.
+
+    action: (num_envs, agents, action_size) the deterministic policy's; first: (num_envs,)
+    True where the observation starts an episode, which restarts that env's noise from 0.
+    hyper: reads ou_theta, ou_sigma, noise_decay and noise_min."""
+    x = reset_where(e.noise, first)
+    x = PROCESSES[kind](x, key, hyper.ou_theta, hyper.ou_sigma * scale(e.step, hyper.noise_decay, hyper.noise_min))
+    return jnp.clip(action + x, -1.0, 1.0), Exploration(noise=x, step=e.step + 1)

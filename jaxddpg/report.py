@@ -42,11 +42,16 @@ def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
             "solve_rate": sum(s is not None for s in solved) / len(runs),
             "median_episodes": eps["median"], "q25_episodes": eps["q25"], "q75_episodes": eps["q75"],
             "median_seconds": secs["median"],
-            "median_final_avg100": float(np.median([r["final_avg100"] for r in runs])),
+            "median_final_avg100": _median([r["final_avg100"] for r in runs]),
             "median_post_solve_stability": float(np.median(stab)) if stab else None,
             "diverged": sum(r["diverged_step"] is not None for r in runs),
         })
     return table
+
+
+def _median(values) -> float | None:
+    values = [v for v in values if v is not None]
+    return float(np.median(values)) if values else None
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
@@ -92,6 +97,22 @@ def _band(runs: list[np.ndarray]):
     alive = np.sum(~np.isnan(padded), axis=0) >= max(1, len(runs) // 2)
     lo, med, hi = np.nanpercentile(padded[:, alive], [25, 50, 75], axis=0)
     return np.arange(1, n + 1)[alive], med, lo, hi
+
+
+def plot_scores(path: Path, scores: np.ndarray, title: str, task) -> None:
+    """One run (the write-up's Figure 2): per-episode scores, their moving average and the solve line."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    x = np.arange(1, len(scores) + 1)
+    ax.plot(x, scores, lw=0.7, alpha=0.6, label=f"episode score ({task.score} over agents)")
+    ax.plot(x, moving_average(scores, task.window), lw=2, label=f"{task.window}-episode average")
+    if task.target is not None:
+        ax.axhline(task.target, color="k", ls="--", lw=1, label=f"solved ({task.target})")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("score")
+    ax.set_title(title)
+    ax.legend(loc="upper left")
+    _save(fig, path)
 
 
 def plot_curves(path: Path, labels: list[str], scores_by_label: dict[str, list[np.ndarray]]) -> None:
@@ -145,7 +166,7 @@ def plot_solve_distribution(path: Path, labels: list[str], solved_by_label: dict
 
 
 def plot_against(path: Path, field: str, rows: list[dict], table: list[dict]) -> None:
-    """The seed's Figure 1 with spread: against one swept field, each run's episodes and
+    """The write-up's Figure 1 with spread: against one swept field, each run's episodes and
     seconds to solve (dots; unsolved runs as crosses on top; median and IQR bar where at
     least half solved), and the training time per 1000 env steps of each setting's group."""
     plt = _pyplot()
@@ -175,4 +196,53 @@ def plot_against(path: Path, field: str, rows: list[dict], table: list[dict]) ->
     for ax in axes:
         ax.set_xticks(range(len(values)), [str(v) for v in values])
         ax.set_xlabel(field)
+    _save(fig, path)
+
+
+def plot_run_averages(path: Path, curves: list[np.ndarray], labels: list[str], title: str, target: float | None = 0.5) -> None:
+    """Each run's 100-episode average against the episode, one line per run."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for curve, label in zip(curves, labels):
+        ax.plot(np.arange(1, len(curve) + 1), curve, lw=1, label=label)
+    if target is not None:
+        ax.axhline(target, color="k", ls="--", lw=1)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("100-episode average score")
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=2)
+    _save(fig, path)
+
+
+def plot_average_bands(path: Path, curves_by_label: dict[str, list[np.ndarray]], title: str, xlabel: str, ylabel: str,
+                       baseline: str | None = None) -> None:
+    """Per setting, the median and IQR band over runs of a per-episode curve; ``baseline``
+    (a label) is drawn in black."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, (label, runs) in enumerate(curves_by_label.items()):
+        x, med, lo, hi = _band(runs)
+        color = "k" if label == baseline else f"C{i % 10}"
+        ax.plot(x, med, color=color, lw=1.5, label=f"{label} (median of {len(runs)}, IQR band)")
+        ax.fill_between(x, lo, hi, color=color, alpha=0.2)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def plot_scaling(path: Path, xs: list[int], series: dict[str, list[float]], xlabel: str, ylabel: str, title: str) -> None:
+    """Throughput against a count on a log2 axis, one line per series."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for (label, ys), style in zip(series.items(), ("o-", "s--", "^:", "d-.")):
+        ax.plot(xs, ys, style, label=label)
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(xs, [str(x) for x in xs])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(0, None)
+    ax.legend()
+    ax.set_title(title)
     _save(fig, path)

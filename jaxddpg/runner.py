@@ -13,7 +13,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import numpy as np
@@ -22,10 +22,9 @@ from tqdm.auto import tqdm
 
 from jaxddpg import checkpoint as ckpt
 
-from jaxddpg.config import Config, replay_bytes
+from jaxddpg.config import Config
 from jaxddpg.devices import default_vmap_width, runs_sharding
-from jaxddpg.ddpg import Hyper
-from jaxddpg.loop import Carry, StepLog, make_chunks
+from jaxddpg.loop import Carry, StepLog, make_chunks, replay_bytes
 
 
 @dataclass
@@ -81,7 +80,7 @@ def check_memory(config: Config, runs: int, available: int | None = None) -> Non
             f"buffers; {available / 2**30:.1f} GiB is available. Lower buffer_size or the number of runs.")
 
 
-def fingerprint(config: Config, keys, hyper: Hyper) -> str:
+def fingerprint(config: Config, keys, hyper) -> str:
     """Identifies a run set (config, keys, hyperparameters) so a checkpoint is only resumed by the same one."""
     h = hashlib.sha256(json.dumps(dataclasses.asdict(config), sort_keys=True, default=list).encode())
     for x in jax.tree.leaves((keys, hyper)):
@@ -89,10 +88,81 @@ def fingerprint(config: Config, keys, hyper: Hyper) -> str:
     return h.hexdigest()[:16]
 
 
+@dataclass
+class _Progress:
+    """Where a run set stands between chunks: its state on the devices, the host logs of the
+    chunks run so far, and the env steps done."""
+
+    carry: Carry
+    logs: list
+    steps_done: int
+
+
+def _log_arrays(logs: list) -> dict[str, np.ndarray]:
+    """Chunk logs joined along steps, as flat name -> array (metrics as ``metrics/<name>``)."""
+    if not logs:
+        return {}
+    log = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *logs)
+    out = {k: getattr(log, k) for k in StepLog._fields if k != "metrics"}
+    return out | {f"metrics/{k}": v for k, v in log.metrics.items()}
+
+
+def _log_from_arrays(arrays: dict[str, np.ndarray]) -> StepLog:
+    metrics = {k.removeprefix("metrics/"): v for k, v in arrays.items() if k.startswith("metrics/")}
+    return StepLog(**{k: arrays[k] for k in StepLog._fields if k != "metrics"}, metrics=metrics)
+
+
+class _Placement(NamedTuple):
+    """A run set laid out on the devices: its compiled program, keys and hyperparameters."""
+
+    program: "_Program"
+    keys: jax.Array
+    hyper: object
+    shapes: object
+    runs: int
+    padded: int
+    fingerprint: str
+    to_devices: Callable
+
+
+def _place(config: Config, keys: np.ndarray, hyper, vmap_width) -> _Placement:
+    runs = keys.shape[0]
+    hyper = config.hyper() if hyper is None else hyper
+    hyper = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x, np.float32), (runs,)), hyper)
+    sharding, padded = runs_sharding(runs)
+
+    def to_devices(x: np.ndarray) -> jax.Array:
+        x = np.concatenate([x, np.repeat(x[-1:], padded - runs, axis=0)]) if padded > runs else x
+        return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+
+    keys_d, hyper_d = jax.tree.map(to_devices, (keys, hyper))
+    width = default_vmap_width() if vmap_width == "auto" else vmap_width
+    program = _Program.get(config, sharding, width)
+    carry_shapes = jax.eval_shape(program.init, keys_d)
+    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), (carry_shapes, hyper_d))
+    return _Placement(program, keys_d, hyper_d, shapes, runs, padded, fingerprint(config, keys, hyper), to_devices)
+
+
+def _start_or_resume(p: _Placement, checkpoint: Path | None, resume: bool) -> _Progress:
+    """A fresh initial state, or the checkpoint's (checked against this run set's fingerprint)."""
+    carry = jax.block_until_ready(p.program.init(p.keys))
+    if checkpoint is None or not resume or not Path(checkpoint).exists():
+        return _Progress(carry, [], 0)
+    saved, saved_logs, header = ckpt.load(checkpoint, carry, {"fingerprint": p.fingerprint})
+    steps = header["steps_done"]
+    return _Progress(jax.tree.map(p.to_devices, saved), [_log_from_arrays(saved_logs)] if steps else [], steps)
+
+
+def _save(p: _Placement, progress: _Progress, checkpoint: Path) -> None:
+    host = jax.tree.map(lambda x: to_host(x)[: p.runs], progress.carry)
+    if jax.process_index() == 0:
+        ckpt.save(checkpoint, host, _log_arrays(progress.logs), {"fingerprint": p.fingerprint, "steps_done": progress.steps_done})
+
+
 def run(
     config: Config,
     keys: jax.Array,
-    hyper: Hyper | None = None,
+    hyper=None,
     stop_when_solved: bool = True,
     progress: bool = True,
     checkpoint: Path | None = None,
@@ -103,8 +173,9 @@ def run(
 ) -> RunResult:
     """Trains ``len(keys)`` independent runs (vmapped, sharded over devices), chunk by chunk.
 
-    hyper: None (the config's values for every run) or a Hyper with a leading runs axis.
-    Stops after the chunk in which every run has solved, unless ``stop_when_solved`` is False.
+    hyper: None (the config's values for every run) or ``config.hyper()``'s record with a
+    leading runs axis. Stops after the chunk in which every run has solved, unless
+    ``stop_when_solved`` is False.
     checkpoint: a file to save the full state to every ``checkpoint_every`` chunks (and on
     Ctrl-C); with ``resume`` an existing one is loaded first, and the run continues bit for
     bit as if it had never stopped.
@@ -117,55 +188,42 @@ def run(
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
     keys = np.asarray(keys)
-    runs = keys.shape[0]
-    check_memory(config, runs)
-    if hyper is None:
-        hyper = Hyper.from_config(config)
-    hyper = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x, np.float32), (runs,)), hyper)
-    fp = fingerprint(config, keys, hyper)
-    sharding, padded = runs_sharding(runs)
-
-    def to_devices(x: np.ndarray) -> jax.Array:
-        x = np.concatenate([x, np.repeat(x[-1:], padded - runs, axis=0)]) if padded > runs else x
-        return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
-
-    keys_d, hyper_d = jax.tree.map(to_devices, (keys, hyper))
+    check_memory(config, keys.shape[0])
     start = time.perf_counter()
-    width = default_vmap_width() if vmap_width == "auto" else vmap_width
-    program = _Program.get(config, sharding, width)
-    carry = jax.block_until_ready(program.init(keys_d))
-    init_seconds = time.perf_counter() - start  # mostly compiling init
-    done_steps, logs = 0, []
-    if checkpoint is not None and resume and Path(checkpoint).exists():
-        saved, saved_logs, header = ckpt.load(checkpoint, carry, {"fingerprint": fp})
-        carry = jax.tree.map(to_devices, saved)
-        done_steps = header["steps_done"]
-        logs = [StepLog(**saved_logs)] if done_steps else []
-    resumed_from = done_steps
-    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), (carry, hyper_d))
+    p = _place(config, keys, hyper, vmap_width)
+    state = _start_or_resume(p, checkpoint, resume)
+    resumed_from = state.steps_done
+    if state.steps_done < config.total_steps:  # the first chunk's program; a shorter last one compiles when reached
+        p.program.chunk(min(config.chunk_steps, config.total_steps - state.steps_done), p.shapes)
+    compile_seconds = time.perf_counter() - start  # placing and compiling (init runs in a blink)
+    state = _chunk_loop(config, p, state, stop_when_solved, progress, checkpoint, checkpoint_every, on_chunk)
+    log = _log_from_arrays(_log_arrays(state.logs)) if state.logs else None
+    carry = state.carry
+    return RunResult(
+        carry=jax.tree.map(lambda x: x[: p.runs], carry) if p.padded > p.runs else carry,  # slicing copies the buffers
+        log=log,
+        env_steps=state.steps_done,
+        wall_seconds=time.perf_counter() - start,
+        compile_seconds=compile_seconds,
+        solved_episode=to_host(carry.solved_episode)[: p.runs],
+        diverged_step=to_host(carry.diverged_step)[: p.runs],
+        resumed_from=resumed_from,
+    )
 
-    def save(state) -> None:
-        c, ls, steps = state
-        host = jax.tree.map(lambda x: to_host(x)[:runs], c)
-        log = {k: np.concatenate([getattr(l, k) for l in ls], axis=1) for k in StepLog._fields} if ls else {}
-        if jax.process_index() == 0:
-            ckpt.save(checkpoint, host, log, {"fingerprint": fp, "steps_done": steps})
 
-    compile_start = time.perf_counter()
-    if done_steps < config.total_steps:  # the first chunk's program; a shorter last one compiles when reached
-        program.chunk(min(config.chunk_steps, config.total_steps - done_steps), shapes)
-    compile_seconds = init_seconds + time.perf_counter() - compile_start
-
-    state = (carry, logs, done_steps)
-    bar = tqdm(total=config.total_steps, initial=done_steps, unit="step", disable=not progress, dynamic_ncols=True)
+def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solved: bool, progress: bool,
+                checkpoint: Path | None, checkpoint_every: int, on_chunk) -> _Progress:
+    """Runs chunks until the budget is spent (or every run solved): progress bar, checkpoints,
+    and a last checkpoint on Ctrl-C."""
+    runs = p.runs
+    bar = tqdm(total=config.total_steps, initial=state.steps_done, unit="step", disable=not progress, dynamic_ncols=True)
     chunk_start, chunks_run = time.perf_counter(), 0
     try:
-        while state[2] < config.total_steps and not (stop_when_solved and _all_solved(state[0], runs)):
-            carry, logs, done_steps = state
-            length = min(config.chunk_steps, config.total_steps - done_steps)
-            carry, log = program.chunk(length, shapes)(carry, hyper_d)
+        while state.steps_done < config.total_steps and not (stop_when_solved and _all_solved(state.carry, runs)):
+            length = min(config.chunk_steps, config.total_steps - state.steps_done)
+            carry, log = p.program.chunk(length, p.shapes)(state.carry, p.hyper)
             log = jax.tree.map(lambda x: to_host(x)[:runs], log)
-            state = (carry, logs + [log], done_steps + length)
+            state = _Progress(carry, state.logs + [log], state.steps_done + length)
             chunks_run += 1
             now = time.perf_counter()
             bar.update(length)
@@ -177,30 +235,19 @@ def run(
             )
             chunk_start = now
             if checkpoint is not None and chunks_run % checkpoint_every == 0:
-                save(state)
+                _save(p, state, checkpoint)
             if on_chunk is not None:
-                on_chunk(state[2], carry)
+                on_chunk(state.steps_done, carry)
     except KeyboardInterrupt:
         if checkpoint is not None:
-            save(state)
-            print(f"\ninterrupted: state saved to {checkpoint} after {state[2]:,} env steps; resume with the same command and --resume")
+            _save(p, state, checkpoint)
+            print(f"\ninterrupted: state saved to {checkpoint} after {state.steps_done:,} env steps; resume with the same command and --resume")
         raise
     finally:
         bar.close()
-    carry, logs, done_steps = state
     if checkpoint is not None and chunks_run % checkpoint_every:
-        save(state)
-    log = StepLog(*(np.concatenate(xs, axis=1) for xs in zip(*logs))) if logs else None
-    return RunResult(
-        carry=jax.tree.map(lambda x: x[:runs], carry) if padded > runs else carry,  # slicing copies the buffers
-        log=log,
-        env_steps=done_steps,
-        wall_seconds=time.perf_counter() - start,
-        compile_seconds=compile_seconds,
-        solved_episode=to_host(carry.solved_episode)[:runs],
-        diverged_step=to_host(carry.diverged_step)[:runs],
-        resumed_from=resumed_from,
-    )
+        _save(p, state, checkpoint)
+    return state
 
 
 class _Program:

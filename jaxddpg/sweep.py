@@ -1,8 +1,8 @@
 """``python -m jaxddpg.sweep``: a grid of settings x seeds as vmapped runs, sharded over devices.
 
 Traced settings (learning rates, tau, gamma, noise, weight decay, clip) share one compiled
-program; each static setting (hidden widths, batch, buffer, envs, norm) compiles once and runs
-after the previous one. Each run is an independent training with its own seed: nothing is
+program; each static setting (algorithm, env, hidden widths, batch, buffer, envs, norm)
+compiles once and runs after the previous one. Each run is an independent training with its own seed: nothing is
 averaged across runs. Run seed ``s`` uses ``PRNGKey(s)`` under every setting, so settings are
 compared on the same seeds.
 
@@ -27,10 +27,10 @@ from jax.experimental import multihost_utils
 
 from jaxddpg import artifacts, report
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import SEED_HYPERPARAMETERS, Config, check_count
-from jaxddpg.ddpg import Hyper
+from jaxddpg.config import WRITEUP_HYPERPARAMETERS, Config, check_count
 from jaxddpg.devices import use_cpu_cores
-from jaxddpg.episodes import episodes, moving_average, post_solve_stability, solve_step, solved_episode
+from envs.registry import ENVS
+from jaxddpg.episodes import summarise
 from jaxddpg.grid import Group, expand, parse_grid
 from jaxddpg.runner import check_memory, run
 
@@ -50,18 +50,20 @@ class Preset:
 
 PRESETS = {
     "quick": Preset("the default config on 4 seeds for 25k env steps (about 2 minutes on 2 cores)", 4, 25_000),
-    "seed-figure2": Preset("the seed write-up's hyperparameters on 8 seeds (its Figure 2, with spread)", 8, 100_000,
-                           base=SEED_HYPERPARAMETERS),
-    "seed-figure1": Preset("episodes and time to solve against hidden width (the seed's Figure 1, with error bars)",
-                           4, 100_000, grid=("hidden=16x16,32x32,64x64,128x128,256x256",)),
+    "writeup-figure2": Preset("the write-up's hyperparameters on 8 seeds (its Figure 2, with spread)", 8, 100_000,
+                              base=WRITEUP_HYPERPARAMETERS),
+    "writeup-figure1": Preset("episodes and time to solve against hidden width (the write-up's Figure 1, with error bars)",
+                              4, 100_000, grid=("hidden=16x16,32x32,64x64,128x128,256x256",)),
+    "algorithms": Preset("every algorithm on 8 seeds with one budget (docs/results.md, the comparison)", 8, 100_000,
+                         grid=("algorithm=ddpg,ddpg-independent,maddpg,td3",)),
 }
 
 
 @dataclass(frozen=True)
 class Args:
-    """Sweep shared DDPG on Tennis over a grid of settings and seeds."""
+    """Sweep a grid of settings (algorithms, envs, hyperparameters) x seeds."""
 
-    preset: Literal["quick", "seed-figure2", "seed-figure1"] | None = None
+    preset: Literal["quick", "writeup-figure2", "writeup-figure1", "algorithms"] | None = None
     """A named sweep (its grid, seeds and budget; --grid, --seeds and --total-steps override)."""
     grid: tyro.conf.UseAppendAction[tuple[str, ...]] = ()
     """key=v1,v2,... over any config field (repeatable); hidden widths as 64x64."""
@@ -129,39 +131,25 @@ def _run_group(g: Group, spec: dict, out: Path, args: Args) -> dict:
         with np.load(done_file, allow_pickle=False) as z:
             return json.loads(z["rows"].tobytes().decode()) | {"scores": [z[f"scores{i}"] for i in range(int(z["runs"]))]}
     keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for _ in g.settings for s in range(seeds)])
-    base = Hyper.from_config(g.config)
+    base = g.config.hyper()
     hyper = jax.tree.map(
         lambda *xs: np.asarray(xs, np.float32),
-        *[base.replace(**{k: np.float32(v) for k, v in s.items()}) for s in g.settings for _ in range(seeds)],
+        *[base._replace(**{k: np.float32(v) for k, v in s.items()}) for s in g.settings for _ in range(seeds)],
     )
     label = ", ".join(f"{k}={v}" for k, v in rows_format(g.static).items()) or "default"
     print(f"group {g.index + 1}: {label}: {len(g.settings)} setting(s) x {seeds} seeds = {len(keys)} runs")
     result = run(g.config, keys, hyper, stop_when_solved=spec["stop_when_solved"], progress=args.progress,
                  checkpoint=out / "groups" / f"g{g.index}.ckpt.npz", checkpoint_every=args.checkpoint_every, resume=True)
     rows, scores = [], []
+    task = ENVS[g.config.env].task
     diverged = result.diverged_step
     for i in range(len(keys)):
         setting = g.settings[i // seeds]
-        s, _ = episodes(result.log.done[i], result.log.score[i], result.log.length[i])
-        solved = solved_episode(s)
-        step = solve_step(result.log.done[i], solved)
-        # the group's wall-clock when this run solved (the group's runs share the machine)
-        at = None if step is None else result.seconds_at(step)
-        avg = moving_average(s) if len(s) else np.zeros(1)
-        rows.append({
-            **rows_format(g.static | setting),
-            "seed": i % seeds,
-            "solved_episode": solved,
-            "episodes": int(len(s)),
-            "final_avg100": round(float(avg[-1]), 4),
-            "max_avg100": round(float(avg.max()), 4),
-            "post_solve_stability": post_solve_stability(s),
-            "env_steps": result.env_steps,
-            "wall_seconds": round(result.wall_seconds, 2),
-            "compile_seconds": round(result.compile_seconds, 2),
-            "seconds_to_solve": None if at is None else round(float(at), 2),
-            "diverged_step": int(diverged[i]) if diverged[i] >= 0 else None,
-        })
+        log = jax.tree.map(lambda x: x[i], result.log)
+        # seconds_to_solve: the group's wall-clock when this run solved (its runs share the machine)
+        summary, s, _ = summarise(log, task, result.env_steps, result.wall_seconds, result.compile_seconds, result.seconds_at)
+        rows.append({**rows_format(g.static | setting), "seed": i % seeds, **summary,
+                     "diverged_step": int(diverged[i]) if diverged[i] >= 0 else None})
         scores.append(s.astype(np.float32))
     if jax.process_index() == 0:
         buf = _npz(rows=np.frombuffer(json.dumps({"rows": rows}).encode(), np.uint8), runs=np.int64(len(rows)),

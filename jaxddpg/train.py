@@ -1,7 +1,7 @@
-"""``python -m jaxddpg.train``: one DDPG training on Tennis, with progress, stopping once solved.
+"""``python -m jaxddpg.train``: one training, with progress, stopping once solved.
 
-Every Config field is a flag (``--lr-actor 1e-3``, ``--hidden 128 128``...). Writes
-results.json, scores.csv, scores.png and the networks into ``--out``. The full training state
+Every Config field is a flag (``--algorithm maddpg``, ``--lr-actor 1e-3``, ``--hidden 128
+128``...). Writes results.json, scores.csv, scores.png and the networks into ``--out``. The full training state
 is checkpointed to ``--out``/checkpoint.npz every ``--checkpoint-every`` chunks (and on
 Ctrl-C); ``--resume DIR`` continues a stopped run bit for bit.
 """
@@ -14,14 +14,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import jax
-import numpy as np
 import tyro
 
-from jaxddpg import artifacts
+from envs.registry import ENVS
+from jaxddpg import artifacts, report
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import Config, check_count, replay_bytes
+from jaxddpg.config import Config, check_count
 from jaxddpg.devices import use_cpu_cores
-from jaxddpg.episodes import episodes, moving_average, post_solve_stability, solved_episode
+from jaxddpg.episodes import summarise
+from jaxddpg.loop import build, replay_bytes
 from jaxddpg.runner import run
 
 RUN = "run.json"
@@ -30,7 +31,7 @@ CHECKPOINT = "checkpoint.npz"
 
 @dataclass(frozen=True)
 class Args:
-    """Train shared DDPG on the two-agent Tennis task."""
+    """Train an algorithm (default: shared DDPG) on a multi-agent env (default: Tennis)."""
 
     config: Config = Config()
     seed: int = 0
@@ -47,29 +48,6 @@ class Args:
     """Allow writing into an --out folder that already holds files."""
     progress: bool = True
     """Show a progress bar."""
-
-
-def summarise(log, scores, seed: int, config: Config, env_steps: int, wall: float, compile_s: float) -> dict:
-    """results.json for one run; ``log`` is one run's StepLog (steps, ...), ``scores`` its episodes'."""
-    avg = moving_average(scores) if len(scores) else np.zeros(0)
-    updated = np.asarray(log.updated, bool)
-    q = np.asarray(log.q_mean)[updated]
-    return {
-        "seed": seed,
-        "solved_episode": solved_episode(scores),
-        "episodes": int(len(scores)),
-        "env_steps": int(env_steps),
-        "wall_seconds": round(wall, 3),
-        "compile_seconds": round(compile_s, 3),
-        "env_steps_per_second": round(env_steps / max(wall - compile_s, 1e-9), 1),
-        "final_avg100": float(avg[-1]) if len(avg) else None,
-        "max_avg100": float(avg.max()) if len(avg) else None,
-        "post_solve_stability": post_solve_stability(scores),
-        "final_critic_loss": float(np.asarray(log.critic_loss)[updated][-1]) if updated.any() else None,
-        "final_q_mean": float(q[-1]) if len(q) else None,
-        "replay_bytes": replay_bytes(config),
-        "config": artifacts.config_dict(config),
-    }
 
 
 def _start(args: Args) -> tuple[Config, int, Path]:
@@ -108,7 +86,8 @@ def main(argv: list[str] | None = None) -> dict:
     except (FileExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
-    print(f"jaxddpg.train: seed {seed}, {c.total_steps:,} env steps max, {c.num_envs} env(s), "
+    task = ENVS[c.env].task
+    print(f"jaxddpg.train: {c.algorithm} on {c.env}, seed {seed}, {c.total_steps:,} env steps max, {c.num_envs} env(s), "
           f"replay {replay_bytes(c) / 2**20:,.0f} MiB, on {jax.devices()[0].platform} -> {out}")
     checkpoint = out / CHECKPOINT
     try:
@@ -120,16 +99,17 @@ def main(argv: list[str] | None = None) -> dict:
     except KeyboardInterrupt:
         raise SystemExit(130)
     log = jax.tree.map(lambda x: x[0], result.log)
-    scores, lengths = episodes(log.done, log.score, log.length)
-    summary = summarise(log, scores, seed, c, result.env_steps, result.wall_seconds, result.compile_seconds)
-    summary["resumed_from_step"] = result.resumed_from
+    run_summary, scores, lengths = summarise(log, task, result.env_steps, result.wall_seconds, result.compile_seconds, result.seconds_at)
     diverged = int(result.diverged_step[0])
-    summary["diverged_step"] = diverged if diverged >= 0 else None
+    summary = {"seed": seed, "algorithm": c.algorithm, "env": c.env, **run_summary, "replay_bytes": replay_bytes(c),
+               "resumed_from_step": result.resumed_from, "diverged_step": diverged if diverged >= 0 else None,
+               "config": artifacts.config_dict(c)}
     artifacts.write_scores_csv(out / "scores.csv", scores, lengths)
     solved = summary["solved_episode"]
-    title = f"jaxddpg seed {seed}: " + (f"solved at episode {solved}" if solved else "not solved")
-    artifacts.plot_scores(out / "scores.png", scores, title)
-    artifacts.save_networks(out, jax.tree.map(lambda x: x[0], result.carry.learner))
+    title = f"jaxddpg {c.algorithm} on {c.env}, seed {seed}: " + (f"solved at episode {solved}" if solved else "not solved")
+    report.plot_scores(out / "scores.png", scores, title, task)
+    exported = jax.tree.map(lambda x: x[0], result.carry.agent)
+    artifacts.save_networks(out, build(c).agent.export(exported))
     artifacts.atomic_write(out / artifacts.RESULTS, json.dumps(summary, indent=2) + "\n")
     for p in (checkpoint, ckpt.previous(checkpoint)):  # the results above supersede them
         p.unlink(missing_ok=True)

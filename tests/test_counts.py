@@ -8,7 +8,11 @@ import pytest
 from jaxddpg import evaluate, sweep, train
 from jaxddpg.config import Config
 from jaxddpg.episodes import moving_average, solved_episode
-from jaxddpg.loop import WINDOW, make_chunks, record_episodes
+from envs.registry import ENVS
+from jaxddpg.loop import make_chunks, record_episodes
+
+TASK = ENVS["tennis"].task
+WINDOW = TASK.window
 
 
 def _equations(jaxpr) -> int:
@@ -41,7 +45,7 @@ def test_vectorised_episode_ring_equals_episode_by_episode_bookkeeping(num_envs)
     """Random steps in which none, some or all envs end episodes (257 > the window: more
     episodes end in one step than the ring holds) against the host-side reference."""
     rng = np.random.default_rng(num_envs)
-    record = jax.jit(record_episodes)
+    record = jax.jit(lambda *a: record_episodes(*a, TASK))
     recent, count, solved = jnp.zeros(WINDOW), jnp.int32(0), jnp.int32(-1)
     history = []
     for _ in range(40):

@@ -1,4 +1,4 @@
-"""The Tennis env against the spec (shared/tennis_spec.md, Part A; validation numbers in E5)."""
+"""The Tennis env against the Unity v0.4 build: rules, geometry and validation numbers (docs/fidelity.md)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -39,13 +39,13 @@ def play(state, actions, env=ENV):
     return out
 
 
-# --- validation numbers (E5) ------------------------------------------------------------------
+# --- validation numbers ------------------------------------------------------------------
 
-def test_racket_rests_at_spec_height():
+def test_racket_rests_at_the_unity_height():
     s = ENV.reset(jax.random.PRNGKey(3))
     for s in play(s, [STILL] * 5):
         pass
-    # Exact geometry: the box's lowest corner on the floor top; S7 prints -1.852162.
+    # Exact geometry: the box's lowest corner on the floor top; a printed Udacity state shows -1.852162.
     np.testing.assert_allclose(s.pipeline_state.racket_pos[:, 1], -1.8522, atol=1e-4)
     np.testing.assert_allclose(s.obs[:, -7], -1.8522, atol=1e-4)  # newest frame, idx 1: y
     np.testing.assert_array_equal(s.obs[:, -5], 0.0)  # idx 3: vy is 0 at rest
@@ -55,7 +55,7 @@ def test_leftmost_racket_x_is_the_back_wall():
     s = ENV.reset(jax.random.PRNGKey(0))
     for s in play(s, [[[-1.0, 0.0], [-1.0, 0.0]]] * 12):
         pass
-    # Both rackets driven away from the net stop at the back wall: S7 shows x = -10.8997889.
+    # Both rackets driven away from the net stop at the back wall: a printed Udacity state shows x = -10.8997889.
     np.testing.assert_allclose(s.obs[:, -8], -10.8998, atol=1e-3)
     np.testing.assert_allclose(s.obs[:, -6], 0.0)  # blocked by the wall: vx reads 0
 
@@ -85,7 +85,7 @@ def test_jump_apex():
     jump = [[[0.0, 1.0], [0.0, 0.0]]] + [STILL] * 25  # one env step = all five sub-steps
     ys = [float(x.pipeline_state.racket_pos[0, 1]) for x in play(s, jump)]
     # Jump held from rest: the height test re-arms vy = 7 on the first three rising sub-steps.
-    # The spec derives an apex of ~0.897 without giving its integration; continuous flight from
+    # The geometry gives an apex of ~0.897 for an unstated integration; continuous flight from
     # the last re-arm gives 0.915 and PhysX-style semi-implicit Euler 0.848 (sampled at env
     # steps: 0.84). 0.07 covers the integration scheme and the 0.1 s sampling.
     assert abs(max(ys) - 0.897) < 0.07
@@ -292,8 +292,8 @@ def test_random_policy_statistics():
     Every episode in which no racket touches the ball lasts exactly 15 steps (the serve falls
     8.75 m to the floor), and scores 0 (-0.01 for one agent, SetReward(0) for the other); a
     random racket sometimes meets the ball, which adds a bounce or a +0.1 crossing. So the mean
-    length lies a little above 15 and the mean score a little above 0. The spec: "A random
-    policy scores about 0". The Udacity notebook's random agents score 0 or 0.1 per episode.
+    length lies a little above 15 and the mean score a little above 0. The Udacity notebook's
+    random agents score 0 or 0.1 per episode.
     """
     n, steps = 512, 120
     env = make_vec_env(n)

@@ -1,5 +1,6 @@
-"""Reliability: same seed same numbers, checkpoints that survive a kill and refuse damage,
-contained divergence, and clear errors for bad input (actions, memory, checkpoints)."""
+"""Reliability: checkpoints that survive a kill and refuse damage, contained divergence, and
+clear errors for bad input (actions, memory, checkpoints). Determinism and resume for every
+algorithm: tests/test_agents.py."""
 import json
 import signal
 import subprocess
@@ -15,19 +16,10 @@ import pytest
 from envs.tennis import Tennis
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import Config
-from jaxddpg.ddpg import Hyper
 from jaxddpg.loop import make_chunks
 from jaxddpg.runner import check_memory, run
 
 TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none")
-
-
-def test_same_config_and_seed_give_bit_identical_runs():
-    keys = jax.random.split(jax.random.PRNGKey(11), 2)
-    a = run(TINY, keys, progress=False, stop_when_solved=False)
-    b = run(TINY, keys, progress=False, stop_when_solved=False)
-    chex.assert_trees_all_equal(a.log, b.log)
-    chex.assert_trees_all_equal(jax.tree.map(np.asarray, a.carry.learner), jax.tree.map(np.asarray, b.carry.learner))
 
 
 def _init(c, runs=2):
@@ -100,21 +92,21 @@ def test_a_killed_training_resumes_to_the_uninterrupted_result_bit_for_bit(tmp_p
 
 def test_a_diverging_run_is_frozen_and_flagged_without_touching_the_others():
     keys = jax.random.split(jax.random.PRNGKey(2), 2)
-    base = Hyper.from_config(TINY)
-    hyper = jax.tree.map(lambda *x: jnp.stack(x), base, base.replace(lr_critic=jnp.float32(jnp.nan)))
+    base = TINY.hyper()
+    hyper = jax.tree.map(lambda *x: jnp.stack(x), base, base._replace(lr_critic=jnp.float32(jnp.nan)))
     r = run(TINY, keys, hyper, progress=False, stop_when_solved=False)
     assert int(r.carry.diverged_step[0]) == -1
     assert int(r.carry.diverged_step[1]) == TINY.learning_starts - 1  # its very first update
     init = jax.jit(jax.vmap(make_chunks(TINY).init))(keys)
-    frozen = jax.tree.map(lambda x: x[1], (r.carry.learner.actor, r.carry.learner.critic))
-    chex.assert_trees_all_equal(frozen, jax.tree.map(lambda x: x[1], (init.learner.actor, init.learner.critic)))
-    assert np.all(np.isfinite(r.log.critic_loss)) and not r.log.updated[1].any()
+    frozen = jax.tree.map(lambda x: x[1], r.carry.agent.learner)
+    chex.assert_trees_all_equal(frozen, jax.tree.map(lambda x: x[1], init.agent.learner))
+    assert np.all(np.isfinite(r.log.metrics["critic_loss"])) and not r.log.updated[1].any()
     alone = run(TINY, keys[:1], progress=False, stop_when_solved=False)
     chex.assert_trees_all_equal(jax.tree.map(lambda x: x[:1], r.log), alone.log)
 
 
 def test_oversized_replay_is_refused_before_allocating():
-    with pytest.raises(MemoryError, match=r"64 runs x buffer_size 1,000,000 need about 25\.3 GiB"):
+    with pytest.raises(MemoryError, match=r"64 runs x buffer_size 1,000,000 need about 24\.8 GiB"):
         check_memory(Config(), 64, available=24 * 2**30)
     check_memory(Config(), 8, available=24 * 2**30)  # 3.2 GiB fits
 

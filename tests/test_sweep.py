@@ -42,6 +42,18 @@ def test_static_fields_make_groups_and_traced_fields_share_one():
     assert groups[1].config.hidden == (32, 32) and groups[1].config.batch_size == 64
 
 
+def test_algorithms_are_compiled_groups_and_their_own_traced_fields_are_checked():
+    grid = parse_grid(["algorithm=ddpg,td3,maddpg", "tau=0.01,0.02"], BASE)
+    groups = expand(grid, BASE)
+    assert [g.config.algorithm for g in groups] == ["ddpg", "td3", "maddpg"] and all(len(g.settings) == 2 for g in groups)
+    assert "target_noise" in groups[1].config.hyper()._fields and "target_noise" not in groups[0].config.hyper()._fields
+    expand(parse_grid(["algorithm=td3", "target_noise=0.1,0.3"], BASE), BASE)
+    with pytest.raises(ValueError, match="target_noise: applies to algorithm td3 only, not to ddpg"):
+        expand(parse_grid(["algorithm=ddpg,td3", "target_noise=0.1,0.3"], BASE), BASE)
+    with pytest.raises(ValueError, match="unknown algorithm"):
+        parse_grid(["algorithm=ppo"], BASE)
+
+
 def test_cli_refuses_a_bad_grid_before_compiling(tmp_path):
     done = subprocess.run([sys.executable, "-m", "jaxddpg.sweep", "--grid", "learning_rate=1", "--out", str(tmp_path / "s")],
                           capture_output=True, text=True, timeout=120)
@@ -52,7 +64,7 @@ def test_cli_refuses_a_bad_grid_before_compiling(tmp_path):
 def _results(path):
     """summary.csv without its clock columns (the runs' numbers must match; their timing won't)."""
     rows = list(csv.DictReader(path.open()))
-    return [{k: v for k, v in r.items() if "seconds" not in k} for r in rows]
+    return [{k: v for k, v in r.items() if "second" not in k} for r in rows]
 
 
 def test_sweep_writes_its_outputs_and_resumes_to_the_same_results(tmp_path):
@@ -82,18 +94,25 @@ SHARDED = textwrap.dedent("""
     from jaxddpg.devices import use_cpu_cores
     use_cpu_cores(int(sys.argv[1]))
     import jax, numpy as np
+    from jaxddpg.agents import AGENTS
     from jaxddpg.config import Config
+    from jaxddpg.loop import build
     from jaxddpg.runner import run
-    c = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=150, norm="none")
-    r = run(c, jax.random.split(jax.random.PRNGKey(5), 3), progress=False)
     assert jax.device_count() == int(sys.argv[1])
-    np.savez(sys.argv[2], critic_loss=r.log.critic_loss, score=r.log.score, done=r.log.done,
-             kernel=np.asarray(r.carry.learner.actor["params"]["Dense_0"]["kernel"]))
+    out = {}
+    for algorithm in AGENTS:
+        c = Config(algorithm=algorithm, total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64,
+                   hidden=(16, 16), chunk_steps=150, norm="none")
+        r = run(c, jax.random.split(jax.random.PRNGKey(5), 3), progress=False)
+        out |= {f"{algorithm}/critic_loss": r.log.metrics["critic_loss"], f"{algorithm}/score": r.log.score,
+                f"{algorithm}/done": r.log.done, f"{algorithm}/kernel": np.asarray(build(c).agent.export(r.carry.agent)["actor"]["params"]["Dense_0"]["kernel"])}
+    np.savez(sys.argv[2], **out)
 """)
 
 
 def test_a_sharded_run_set_equals_the_unsharded_one(tmp_path):
-    """3 runs over 4 devices (padded to 4, one per device) against the same 3 runs on 1 device."""
+    """3 runs over 4 devices (padded to 4, one per device) against the same 3 runs on 1 device,
+    for every algorithm."""
     results = {}
     for devices in (4, 1):
         path = tmp_path / f"d{devices}.npz"
@@ -102,10 +121,12 @@ def test_a_sharded_run_set_equals_the_unsharded_one(tmp_path):
         assert done.returncode == 0, done.stderr
         with np.load(path) as z:
             results[devices] = {k: z[k] for k in z.files}
-    assert results[4]["critic_loss"].shape == (3, 300)
+    assert results[4]["ddpg/critic_loss"].shape == (3, 300) and results[4]["maddpg/critic_loss"].shape == (3, 300, 2)
+    assert len(results[1]) == 4 * 4
     for k in results[1]:
         np.testing.assert_array_equal(results[4][k], results[1][k], err_msg=k)
-    assert not np.array_equal(results[1]["kernel"][0], results[1]["kernel"][1])  # the runs are distinct
+        if k.endswith("kernel"):
+            assert not np.array_equal(results[1][k][0], results[1][k][1])  # the runs are distinct
 
 
 def test_json_spec_records_the_resolved_grid(tmp_path):

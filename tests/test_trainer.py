@@ -1,4 +1,5 @@
-"""The DDPG pieces on their own, then the loop: seeds, chunks, compiling, CLI, learning."""
+"""The shared pieces on their own (replay, noise, targets), then the loop: seeds, chunks,
+compiling, CLI, learning."""
 import json
 import subprocess
 import sys
@@ -11,7 +12,8 @@ import pytest
 
 from jaxddpg import noise, replay
 from jaxddpg.config import Config
-from jaxddpg.ddpg import Hyper, init_learner, soft_update, td_target, update
+from jaxddpg.agents import ddpg
+from jaxddpg.agents.base import soft_update, td_target
 from jaxddpg.episodes import episodes, moving_average, solve_step, solved_episode
 from jaxddpg.loop import make_chunks, make_train
 from jaxddpg.runner import run
@@ -19,29 +21,37 @@ from jaxddpg.runner import run
 TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100)
 
 
-def _transitions(k, start=0):
+def _rows(k, start=0, agents=2):
     v = jnp.arange(start, start + k, dtype=jnp.float32)
+    per_agent = v[:, None] + jnp.arange(agents) / 10  # agent j of row v holds v + j/10
     return replay.Transitions(
-        obs=jnp.tile(v[:, None], (1, 24)), action=jnp.tile(v[:, None], (1, 2)), reward=v,
-        next_obs=jnp.tile(v[:, None] + 0.5, (1, 24)), terminated=jnp.zeros(k), truncated=jnp.ones(k),
+        obs=jnp.tile(per_agent[..., None], (1, 1, 24)), action=jnp.tile(per_agent[..., None], (1, 1, 2)), reward=per_agent,
+        next_obs=jnp.tile(per_agent[..., None] + 0.5, (1, 1, 24)), terminated=jnp.zeros(k), truncated=jnp.ones(k),
     )
 
 
 def test_ring_buffer_wraps_around_and_samples_only_filled_slots():
-    buf = replay.init(10)
-    buf = replay.add(buf, _transitions(4))
+    buf = replay.init(10, 2, 24, 2)
+    buf = replay.add(buf, _rows(4))
     assert int(buf.size) == 4 and int(buf.insert) == 4
     drawn = replay.sample(buf, jax.random.PRNGKey(0), 1000)
-    assert set(np.asarray(drawn.reward).tolist()) == {0.0, 1.0, 2.0, 3.0}  # never an empty slot
-    chex.assert_trees_all_equal(drawn.next_obs[:, 0], drawn.reward + 0.5)  # rows stay together
+    assert drawn.obs.shape == (1000, 2, 24) and drawn.terminated.shape == (1000,)
+    assert set(np.asarray(drawn.reward[:, 0]).tolist()) == {0.0, 1.0, 2.0, 3.0}  # never an empty slot
+    chex.assert_trees_all_equal(drawn.next_obs[:, :, 0], drawn.reward + 0.5)  # rows stay together
+    chex.assert_trees_all_equal(drawn.reward[:, 1], drawn.reward[:, 0] + 0.1)  # and so do the agents of a row
+    flat = replay.sample_agents(buf, jax.random.PRNGKey(1), 4000)
+    assert flat.obs.shape == (4000, 24) and flat.action.shape == (4000, 2)
+    values = np.round(np.asarray(flat.reward, np.float64), 3)
+    assert set(values.tolist()) == {0.0, 0.1, 1.0, 1.1, 2.0, 2.1, 3.0, 3.1}  # both agents of every filled row
+    np.testing.assert_allclose(flat.obs[:, 0], flat.reward)
     for start in (4, 8, 12):
-        buf = replay.add(buf, _transitions(4, start))
-    # 16 written into 10 slots: the oldest 6 were overwritten in place, modulo the capacity.
+        buf = replay.add(buf, _rows(4, start))
+    # 16 rows written into 10 slots: the oldest 6 were overwritten in place, modulo the capacity.
     assert int(buf.size) == 10 and int(buf.insert) == 16 % 10
-    np.testing.assert_array_equal(buf.data.reward, [10, 11, 12, 13, 14, 15, 6, 7, 8, 9])
+    np.testing.assert_array_equal(buf.data.reward[:, 0], [10, 11, 12, 13, 14, 15, 6, 7, 8, 9])
     np.testing.assert_array_equal(buf.data.truncated, 1.0)
     with pytest.raises(ValueError, match="capacity"):
-        replay.add(buf, _transitions(11))
+        replay.add(buf, _rows(11))
 
 
 def test_ou_noise_reverts_to_the_mean_with_the_stationary_std():
@@ -80,7 +90,7 @@ def test_td_target_masks_termination_but_bootstraps_through_truncation():
 
 def test_update_lowers_the_critic_loss_on_a_fixed_batch():
     c = Config(hidden=(32, 32))
-    learner = init_learner(jax.random.PRNGKey(0), c)
+    learner = ddpg.init_learner(jax.random.PRNGKey(0), c, 24, 2)
     k = 256
     keys = jax.random.split(jax.random.PRNGKey(1), 3)
     batch = replay.Transitions(
@@ -88,7 +98,7 @@ def test_update_lowers_the_critic_loss_on_a_fixed_batch():
         reward=jax.random.choice(keys[2], jnp.array([0.0, 0.1, -0.01]), (k,)), next_obs=jax.random.normal(keys[0], (k, 24)) * 0.5,
         terminated=jnp.zeros(k), truncated=jnp.zeros(k),
     )
-    step = jax.jit(lambda l: update(l, batch, Hyper.from_config(c), c))
+    step = jax.jit(lambda l: ddpg.update(l, batch, c.hyper(), c, 2))
     losses = []
     for _ in range(200):
         learner, m = step(learner)
@@ -100,9 +110,9 @@ def test_update_lowers_the_critic_loss_on_a_fixed_batch():
 def test_normalised_networks_train_and_stay_pure(norm):
     c = TINY.replace(norm=norm)
     carry, log = jax.jit(make_train(c))(jax.random.PRNGKey(0))
-    assert np.all(np.isfinite(np.asarray(log.critic_loss)))
+    assert np.all(np.isfinite(np.asarray(log.metrics["critic_loss"])))
     if norm == "batch":  # running statistics live in the carry and are updated by training
-        stats = carry.learner.critic["batch_stats"]
+        stats = carry.agent.learner.critic["batch_stats"]
         assert float(jnp.abs(jax.tree.leaves(stats)[0]).sum()) > 0
 
 
@@ -110,32 +120,12 @@ def test_vmapped_seeds_differ_and_each_equals_its_own_run():
     train = make_train(TINY)
     keys = jax.random.split(jax.random.PRNGKey(7), 3)
     carry, log = jax.jit(jax.vmap(train))(keys)
-    assert not np.allclose(log.critic_loss[0], log.critic_loss[1])
-    assert not np.array_equal(carry.learner.actor["params"]["Dense_0"]["kernel"][0], carry.learner.actor["params"]["Dense_0"]["kernel"][2])
+    assert not np.allclose(log.metrics["critic_loss"][0], log.metrics["critic_loss"][1])
+    kernel = carry.agent.learner.actor["params"]["Dense_0"]["kernel"]
+    assert not np.array_equal(kernel[0], kernel[2])
     single_carry, single_log = jax.jit(train)(keys[1])
     chex.assert_trees_all_close(jax.tree.map(lambda x: x[1], log), single_log, rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(log.done[1], single_log.done)
-
-
-def test_chunked_run_equals_one_long_scan_and_compiles_once():
-    chunks = make_chunks(TINY)
-    traces = []
-
-    def run(carry):
-        traces.append(1)  # only while tracing
-        return chunks.run(carry, None, 100)
-
-    run = jax.jit(run)
-    carry = chunks.init(jax.random.PRNGKey(3))
-    logs = []
-    for _ in range(3):
-        carry, log = run(carry)
-        logs.append(log)
-    assert len(traces) == 1
-    long_carry, long_log = jax.jit(make_train(TINY))(jax.random.PRNGKey(3))
-    chunked = jax.tree.map(lambda *xs: jnp.concatenate(xs), *logs)
-    chex.assert_trees_all_equal(chunked, long_log)
-    chex.assert_trees_all_equal(carry.learner, long_carry.learner)
 
 
 def test_episode_bookkeeping_matches_the_host_side_summary():
@@ -185,22 +175,3 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
     assert ev.returncode == 0, ev.stderr
     assert (out / "match.gif").read_bytes()[:6] == b"GIF89a"
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 4
-
-
-def test_default_config_learns_to_rally():
-    """20k env steps (1k of them the random warm-up) of the default config, 2 seeds, one per
-    CPU device.
-
-    The random policy averages 0.0156 per episode in 15-20-step episodes (tests/test_env.py).
-    A run that learned returns the ball: its last 100 episodes average several times that, in
-    longer rallies, and its critic's Q-values have risen above zero.
-    """
-    c = Config(total_steps=20_000, buffer_size=20_000)
-    r = run(c, jax.random.split(jax.random.PRNGKey(0), 2), progress=False, stop_when_solved=False)
-    for i in range(2):
-        scores, lens = episodes(r.log.done[i], r.log.score[i], r.log.length[i])
-        q_end = float(r.log.q_mean[i][-1])
-        print(f"seed {i}: last-100 average {scores[-100:].mean():.3f}, length {lens[-100:].mean():.1f}, final Q {q_end:.3f}")
-        assert scores[-100:].mean() > 0.1
-        assert lens[-100:].mean() > 30  # an untouched serve lasts 15 steps
-        assert q_end > 0.05

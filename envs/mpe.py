@@ -1,0 +1,84 @@
+"""JaxMARL's MPE cooperative navigation (``simple_spread``, continuous actions) through the
+multi-agent Env contract of ``envs.registry``: a second env from another project.
+
+Three agents must cover three landmarks without colliding (Lowe et al. 2017). The adapter is
+thin: JaxMARL's own ``SimpleSpreadMPE`` steps the world; here its per-agent dicts become
+(agents, ...) arrays, and an action in [-1, 1]^5 is mapped to JaxMARL's [0, 1]^5 (no-op,
+left, right, down, up forces) by (a + 1) / 2. Episodes are truncated after ``max_steps``
+(25, JaxMARL's default) and never terminate, so the learner always bootstraps. Needs the
+``mpe`` extra (``pip install jaxddpg[mpe]``).
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs.tennis import Env, State
+
+
+@struct.dataclass
+class MPEState:
+    world: object
+    key: jax.Array
+
+
+class SimpleSpread(Env):
+    """``obs`` (3, 18): own velocity and position, landmarks and other agents relative to it."""
+
+    def __init__(self, num_agents: int = 3, max_steps: int = 25):
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # JaxMARL prints about its optional submodules
+                from jaxmarl.environments.mpe.default_params import CONTINUOUS_ACT
+                from jaxmarl.environments.mpe.simple_spread import SimpleSpreadMPE
+        except ImportError as e:
+            raise ImportError("the mpe-spread env needs JaxMARL: pip install 'jaxddpg[mpe]'") from e
+        if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
+            raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
+        self.max_steps = max_steps
+        # JaxMARL's own limit is set past ours: the adapter truncates.
+        self._env = SimpleSpreadMPE(num_agents=num_agents, num_landmarks=num_agents, action_type=CONTINUOUS_ACT,
+                                    max_steps=max_steps + 1)
+        self.num_agents = num_agents
+
+    def _obs(self, obs: dict) -> jax.Array:
+        return jnp.stack([obs[a] for a in self._env.agents]).astype(jnp.float32)
+
+    def reset(self, rng: jax.Array) -> State:
+        k_reset, k_run = jax.random.split(rng)
+        obs, world = self._env.reset(k_reset)
+        zero = jnp.float32(0.0)
+        info = {"terminated": zero, "truncation": zero, "returns": jnp.zeros((self.num_agents,), jnp.float32),
+                "steps": jnp.int32(0)}
+        return State(pipeline_state=MPEState(world, k_run), obs=self._obs(obs),
+                     reward=jnp.zeros((self.num_agents,), jnp.float32), done=zero, info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        action = jnp.asarray(action, jnp.float32)
+        if action.shape != (self.num_agents, self.action_size):
+            raise ValueError(f"action must have shape ({self.num_agents}, {self.action_size}) per env, got {action.shape}")
+        action = (jnp.clip(jnp.where(jnp.isnan(action), 0.0, action), -1.0, 1.0) + 1.0) / 2.0
+        key, k_step = jax.random.split(state.pipeline_state.key)
+        actions = {a: action[i] for i, a in enumerate(self._env.agents)}
+        obs, world, reward, _, _ = self._env.step_env(k_step, state.pipeline_state.world, actions)
+        reward = jnp.stack([reward[a] for a in self._env.agents]).astype(jnp.float32)
+        steps = state.info["steps"] + 1
+        truncation = (steps >= self.max_steps).astype(jnp.float32)
+        info = dict(state.info)
+        info.update(terminated=jnp.float32(0.0), truncation=truncation, returns=state.info["returns"] + reward, steps=steps)
+        return state.replace(pipeline_state=MPEState(world, key), obs=self._obs(obs), reward=reward, done=truncation, info=info)
+
+    @property
+    def observation_size(self) -> int:
+        return self._env.observation_space(self._env.agents[0]).shape[0]
+
+    @property
+    def action_size(self) -> int:
+        return self._env.action_space(self._env.agents[0]).shape[0]
+
+    @property
+    def backend(self) -> str:
+        return "jax"

@@ -1,0 +1,76 @@
+"""The multi-agent envs jaxddpg trains on, each with its task (the score and solve rule).
+
+An env here follows ``brax.envs.base.Env`` for many agents: ``reset(key)`` and
+``step(state, action)`` with ``obs`` (agents, observation_size), ``action`` (agents,
+action_size) in [-1, 1], ``reward`` (agents,), a scalar ``done``, and ``info`` holding
+``terminated`` (no bootstrap), ``truncation`` (the time limit), ``returns`` (agents,) and
+``steps``; it has ``num_agents``, ``observation_size``, ``action_size`` and ``max_steps``.
+Adding an env is one module that provides such a class and one line in ``ENVS``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+SCORES = ("max", "mean", "sum")
+
+
+@dataclass(frozen=True)
+class Task:
+    """How an episode is scored and when a run counts as solved.
+
+    score: how the agents' episode returns become one episode score (Tennis: the max, the
+    Udacity rule); solved: the first ``window``-episode average score >= ``target`` (None:
+    the task has no solve line)."""
+
+    score: str = "max"
+    window: int = 100
+    target: float | None = 0.5
+
+    def __post_init__(self):
+        if self.score not in SCORES:
+            raise ValueError(f"Task.score={self.score!r}: expected one of {SCORES}")
+        if self.window < 1:
+            raise ValueError(f"Task.window={self.window}: must be >= 1")
+
+    def episode_score(self, returns: jax.Array) -> jax.Array:
+        """returns: (..., agents) -> (...)."""
+        return {"max": jnp.max, "mean": jnp.mean, "sum": jnp.sum}[self.score](returns, axis=-1)
+
+
+def _tennis(ball_velocity_bug: bool, max_steps: int | None):
+    from envs.tennis import MAX_STEPS, Tennis
+
+    return Tennis(ball_velocity_bug=ball_velocity_bug, max_steps=max_steps or MAX_STEPS)
+
+
+def _mpe_spread(ball_velocity_bug: bool, max_steps: int | None):
+    del ball_velocity_bug  # a Tennis option
+    from envs.mpe import SimpleSpread
+
+    return SimpleSpread(**({} if max_steps is None else {"max_steps": max_steps}))
+
+
+@dataclass(frozen=True)
+class EnvEntry:
+    """make(ball_velocity_bug, max_steps) builds the env; num_agents is known without building it."""
+
+    make: Callable
+    num_agents: int
+    task: Task
+    about: str
+
+
+ENVS = {
+    "tennis": EnvEntry(_tennis, 2, Task("max", 100, 0.5), "Unity ML-Agents v0.4 Tennis (the Udacity build)"),
+    "mpe-spread": EnvEntry(_mpe_spread, 3, Task("mean", 100, None), "JaxMARL MPE simple_spread, continuous actions"),
+}
+
+
+def make(name: str, ball_velocity_bug: bool = True, max_steps: int | None = None):
+    if name not in ENVS:
+        raise ValueError(f"unknown env {name!r}; expected one of {tuple(ENVS)}")
+    return ENVS[name].make(ball_velocity_bug, max_steps)

@@ -1,0 +1,150 @@
+"""What an algorithm is to the training loop, and the pieces the actor-critic learners share.
+
+An algorithm is an ``Agent``: a record of pure functions closed over its static config.
+``loop.py`` knows nothing else about it. The exploration noise lives in the agent's state,
+since it is part of the algorithm.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxddpg import noise
+
+
+class Spec(NamedTuple):
+    """The shapes an agent is built for, read off the env."""
+
+    num_agents: int
+    obs_size: int
+    action_size: int
+    num_envs: int
+
+
+class Agent(NamedTuple):
+    """An algorithm as pure functions (``hyper`` is ``Config.hyper()``, traced):
+
+    init(key) -> state;
+    act(state, obs (E, N, O), first (E,), key, hyper, explore: bool) -> (action (E, N, A) in
+      [-1, 1], state), where ``first`` marks observations that start an episode;
+    update(state, batch, key, hyper) -> (state, metrics: dict of arrays), on a batch drawn by
+    sample(replay, key, batch_size);
+    export(state) -> {"actor": variables, "critic": variables}, what a run saves;
+    policy(actor variables, obs (..., N, O)) -> action (..., N, A), deterministic, for playing
+      a saved run.
+    """
+
+    init: Callable[[jax.Array], Any]
+    act: Callable
+    update: Callable
+    sample: Callable
+    export: Callable[[Any], dict]
+    policy: Callable
+
+
+@struct.dataclass
+class AgentState:
+    """learner: the algorithm's networks and optimiser states; exploration: its noise."""
+
+    learner: Any
+    exploration: noise.Exploration
+
+
+def make_agent(spec: Spec, noise_kind: str, init_learner, update, policy, actor_of, export, sample) -> Agent:
+    """Assembles an Agent from a learner (init_learner(key), update(learner, batch, key, hyper),
+    actor_of(learner) -> actor variables, export) and a policy: acting is the policy plus
+    exploration noise, the same for every algorithm."""
+
+    def init(key):
+        return AgentState(init_learner(key), noise.init(spec.num_envs, spec.num_agents, spec.action_size))
+
+    def act(state, obs, first, key, hyper, explore: bool):
+        action = policy(actor_of(state.learner), obs)
+        if not explore:
+            return action, state
+        action, e = noise.explore(state.exploration, action, first, key, hyper, noise_kind)
+        return action, state.replace(exploration=e)
+
+    def learn(state, batch, key, hyper):
+        learner, metrics = update(state.learner, batch, key, hyper)
+        return state.replace(learner=learner), metrics
+
+    return Agent(init=init, act=act, update=learn, sample=sample, export=lambda s: export(s.learner), policy=policy)
+
+
+# --- pieces shared by the actor-critic learners ----------------------------------------------
+
+def apply(module, variables: dict, *args, train: bool = False):
+    """Runs a network; in training mode also returns its updated batch statistics."""
+    if train and "batch_stats" in variables:
+        out, updates = module.apply(variables, *args, train=True, mutable=["batch_stats"])
+        return out, {**variables, **updates}
+    return module.apply(variables, *args, train=train), variables
+
+
+def td_target(reward, terminated, next_q, gamma):
+    """y = r + gamma * (1 - terminated) * Q'(s', mu'(s')). Truncation still bootstraps."""
+    return reward + gamma * (1.0 - terminated) * next_q
+
+
+def soft_update(target, online, tau):
+    """target <- tau * online + (1 - tau) * target, leaf by leaf."""
+    return optax.incremental_update(online, target, tau)
+
+
+def adam_step(params, opt_state, grads, lr):
+    updates, opt_state = optax.scale_by_adam().update(grads, opt_state, params)
+    return optax.apply_updates(params, jax.tree.map(lambda u: -lr * u, updates)), opt_state
+
+
+def clip_and_decay(grads, params, hyper):
+    """The critic's gradient: clipped to global norm ``grad_clip`` (0: off), plus L2 weight
+    decay added as torch Adam's ``weight_decay`` does."""
+    norm = optax.tree.norm(grads)
+    shrink = jnp.where((hyper.grad_clip > 0) & (norm > hyper.grad_clip), hyper.grad_clip / norm, 1.0)
+    return jax.tree.map(lambda g, p: g * shrink + hyper.weight_decay * p, grads, params)
+
+
+def regress_critic(critic, variables: dict, opt_state, inputs: tuple, y, hyper):
+    """One Adam step of a critic towards the TD target ``y`` on ``inputs``.
+
+    Returns (variables, opt_state, loss, q)."""
+
+    def loss(params):
+        q, new_vars = apply(critic, {**variables, "params": params}, *inputs, train=True)
+        return jnp.mean((q - y) ** 2), (q, new_vars)
+
+    (value, (q, new_vars)), grads = jax.value_and_grad(loss, has_aux=True)(variables["params"])
+    grads = clip_and_decay(grads, new_vars["params"], hyper)
+    params, opt_state = adam_step(new_vars["params"], opt_state, grads, hyper.lr_critic)
+    return {**new_vars, "params": params}, opt_state, value, q
+
+
+def ascend_actor(actor, variables: dict, opt_state, obs, q_of_action, hyper):
+    """One Adam step of an actor up ``q_of_action(actions)`` averaged over the batch.
+
+    Returns (variables, opt_state, loss)."""
+
+    def loss(params):
+        a, new_vars = apply(actor, {**variables, "params": params}, obs, train=True)
+        return -jnp.mean(q_of_action(a)), new_vars
+
+    (value, new_vars), grads = jax.value_and_grad(loss, has_aux=True)(variables["params"])
+    params, opt_state = adam_step(new_vars["params"], opt_state, grads, hyper.lr_actor)
+    return {**new_vars, "params": params}, opt_state, value
+
+
+def q_stats(critic_loss, actor_loss, q) -> dict:
+    return {"critic_loss": critic_loss, "actor_loss": actor_loss, "q_mean": jnp.mean(q), "q_max": jnp.max(q),
+            "q_min": jnp.min(q)}
+
+
+def per_agent_policy(actor):
+    """The policy of stacked per-agent actors: actor variables with a leading agents axis,
+    obs (..., N, O) -> action (..., N, A), agent i acting with actor i."""
+    one = lambda v, o: apply(actor, v, o)[0]
+    return jax.vmap(one, in_axes=(0, -2), out_axes=-2)

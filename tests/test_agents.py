@@ -1,0 +1,222 @@
+"""The algorithms as plug-ins: each one's shapes and update rules, a toy agent in the unchanged
+loop, and the guarantees (determinism, chunks = one scan, resume) for every algorithm."""
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import struct
+
+from jaxddpg import replay
+from jaxddpg.agents import AGENTS, Agent, Spec
+from jaxddpg.agents.base import apply
+from jaxddpg.agents.ddpg import networks
+from jaxddpg.config import Config
+from jaxddpg.loop import make_train
+from jaxddpg.devices import runs_sharding
+from jaxddpg.episodes import episodes
+from jaxddpg.runner import _Program, run
+
+ALGORITHMS = list(AGENTS)
+TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none")
+SPEC = Spec(num_agents=2, obs_size=24, action_size=2, num_envs=3)
+
+
+def _agent(algorithm, **changes):
+    c = TINY.replace(algorithm=algorithm, **changes)
+    return c, AGENTS[algorithm](c, SPEC)
+
+
+def _batch(agent, key, rows=64):
+    """A batch as the loop would sample it, from a buffer of random joint rows."""
+    k = jax.random.split(key, 4)
+    data = replay.Transitions(
+        obs=jax.random.normal(k[0], (rows, 2, 24)), action=jax.random.uniform(k[1], (rows, 2, 2), minval=-1, maxval=1),
+        reward=jax.random.choice(k[2], jnp.array([0.0, 0.1, -0.01]), (rows, 2)), next_obs=jax.random.normal(k[3], (rows, 2, 24)),
+        terminated=jnp.zeros(rows), truncated=jnp.zeros(rows))
+    buf = replay.add(replay.init(rows, 2, 24, 2), data)
+    return agent.sample(buf, key, 64)
+
+
+def _changed(a, b) -> bool:
+    return not all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_shapes_of_acting_and_updating(algorithm):
+    c, agent = _agent(algorithm)
+    state = agent.init(jax.random.PRNGKey(0))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (3, 2, 24))
+    first = jnp.array([True, False, True])
+    action, after = agent.act(state, obs, first, jax.random.PRNGKey(2), c.hyper(), True)
+    greedy, same = agent.act(state, obs, first, jax.random.PRNGKey(2), c.hyper(), False)
+    assert action.shape == greedy.shape == (3, 2, 2) and float(jnp.abs(action).max()) <= 1.0
+    assert _changed(action, greedy) and same is state  # noise only when exploring
+    np.testing.assert_allclose(agent.policy(agent.export(state)["actor"], obs), greedy, atol=1e-6)
+    assert int(after.exploration.step) == 1 and after.exploration.noise.shape == (3, 2, 2)
+    new, metrics = jax.jit(agent.update)(state, _batch(agent, jax.random.PRNGKey(3)), jax.random.PRNGKey(4), c.hyper())
+    chex.assert_trees_all_equal_shapes(new, state)
+    per_agent = algorithm in ("ddpg-independent", "maddpg")
+    for name in ("critic_loss", "actor_loss", "q_mean"):
+        assert metrics[name].shape == ((2,) if per_agent else ())
+
+
+@pytest.mark.parametrize("algorithm", ["ddpg", "ddpg-independent", "maddpg"])
+def test_one_update_changes_the_networks_and_their_targets(algorithm):
+    c, agent = _agent(algorithm)
+    state = agent.init(jax.random.PRNGKey(0))
+    new, _ = agent.update(state, _batch(agent, jax.random.PRNGKey(1)), jax.random.PRNGKey(2), c.hyper())
+    for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
+        assert _changed(getattr(state.learner, name), getattr(new.learner, name)), name
+    # the targets moved by tau towards the new online networks, nothing else
+    expected = jax.tree.map(lambda t, o: (1 - c.tau) * t + c.tau * o, state.learner.critic_target, new.learner.critic)
+    chex.assert_trees_all_close(new.learner.critic_target, expected, rtol=1e-5, atol=1e-7)
+    assert new.exploration is state.exploration
+
+
+def test_td3_delays_its_actor_and_targets_and_smooths_the_target_action():
+    c, agent = _agent("td3", policy_delay=2)
+    state = agent.init(jax.random.PRNGKey(0))
+    batch = _batch(agent, jax.random.PRNGKey(1))
+    update = jax.jit(agent.update)
+    one, m1 = update(state, batch, jax.random.PRNGKey(2), c.hyper())
+    nets = lambda s: s.learner.nets
+    assert all(_changed(jax.tree.map(lambda x: x[i], nets(state).critic), jax.tree.map(lambda x: x[i], nets(one).critic))
+               for i in range(2))  # both critics, every update
+    for name in ("actor", "actor_target", "critic_target", "actor_opt"):
+        assert not _changed(getattr(nets(state), name), getattr(nets(one), name)), name  # held on update 1
+    two, m2 = update(one, batch, jax.random.PRNGKey(3), c.hyper())
+    for name in ("actor", "actor_target", "critic_target", "actor_opt"):
+        assert _changed(getattr(nets(one), name), getattr(nets(two), name)), name  # moved on update 2
+    assert int(two.learner.updates) == 2
+    assert float(m1["actor_loss"]) == 0.0 and float(m2["actor_loss"]) != 0.0
+    # Smoothing: the target action's noise comes from the update's key; without noise it does not.
+    losses = lambda hyper: [float(update(state, batch, jax.random.PRNGKey(k), hyper)[1]["critic_loss"]) for k in (5, 6)]
+    noisy = losses(c.hyper())
+    assert noisy[0] != noisy[1]
+    plain = losses(c.hyper()._replace(target_noise=jnp.float32(0.0)))
+    assert plain[0] == plain[1]
+
+
+def test_maddpg_critics_read_the_other_agents_observation_and_action():
+    c, agent = _agent("maddpg")
+    state = agent.init(jax.random.PRNGKey(0))
+    batch = _batch(agent, jax.random.PRNGKey(1))
+    net = networks(c, 2)[1]
+    critic0 = jax.tree.map(lambda x: x[0], state.learner.critic)  # agent A's critic
+
+    def loss(params, b):
+        q, _ = apply(net, {**critic0, "params": params}, b.obs.reshape(64, -1), b.action.reshape(64, -1))
+        return jnp.mean(q**2)
+
+    grad = lambda b: jax.grad(loss)(critic0["params"], b)
+    base = grad(batch)
+    for field in ("obs", "action"):  # change only agent B's observation, then only its action
+        x = getattr(batch, field)
+        other = batch.replace(**{field: x.at[:, 1].add(1.0)})
+        assert _changed(base, grad(other)), field
+    # and the update itself: agent A's new critic depends on agent B's observations
+    shifted = batch.replace(obs=batch.obs.at[:, 1].add(1.0))
+    a = agent.update(state, batch, jax.random.PRNGKey(2), c.hyper())[0].learner.critic
+    b = agent.update(state, shifted, jax.random.PRNGKey(2), c.hyper())[0].learner.critic
+    assert _changed(jax.tree.map(lambda x: x[0], a), jax.tree.map(lambda x: x[0], b))
+
+
+def test_independent_learners_never_share_parameters():
+    c, agent = _agent("ddpg-independent")
+    state = agent.init(jax.random.PRNGKey(0))
+    kernel = state.learner.actor["params"]["Dense_0"]["kernel"]
+    assert kernel.shape[0] == 2 and not np.array_equal(kernel[0], kernel[1])  # two actors
+    batch = _batch(agent, jax.random.PRNGKey(1))
+    changed = batch.replace(obs=batch.obs.at[:, 1].add(1.0), action=batch.action.at[:, 1].multiply(-1.0),
+                            reward=batch.reward.at[:, 1].add(0.1), next_obs=batch.next_obs.at[:, 1].add(1.0))
+    a = agent.update(state, batch, jax.random.PRNGKey(2), c.hyper())[0].learner
+    b = agent.update(state, changed, jax.random.PRNGKey(2), c.hyper())[0].learner
+    first = lambda t: jax.tree.map(lambda x: x[0], t)
+    second = lambda t: jax.tree.map(lambda x: x[1], t)
+    chex.assert_trees_all_equal(first(a), first(b))  # agent A sees nothing of agent B's data
+    assert _changed(second(a), second(b))
+
+
+@struct.dataclass
+class _ToyState:
+    weights: jax.Array  # (obs_size, action_size), one linear policy for every agent
+    updates: jax.Array
+
+
+def _toy_agent(spec: Spec) -> Agent:
+    """A linear policy whose 'update' nudges its weights and counts: nothing like DDPG."""
+
+    def policy(w, obs):
+        return jnp.tanh(obs @ w)
+
+    def act(state, obs, first, key, hyper, explore):
+        a = policy(state.weights, obs)
+        return (jnp.clip(a + 0.1 * jax.random.normal(key, a.shape), -1, 1) if explore else a), state
+
+    def update(state, batch, key, hyper):
+        w = state.weights + 1e-3 * jnp.mean(batch.obs[:, 0])
+        return _ToyState(w, state.updates + 1), {"mean_reward": jnp.mean(batch.reward)}
+
+    return Agent(init=lambda key: _ToyState(0.01 * jax.random.normal(key, (spec.obs_size, spec.action_size)), jnp.int32(0)),
+                 act=act, update=update, sample=replay.sample, export=lambda s: {"actor": s.weights}, policy=policy)
+
+
+def test_a_toy_agent_trains_in_the_unchanged_loop():
+    c = TINY.replace(num_envs=2)
+    spec = Spec(2, 24, 2, 2)
+    carry, log = jax.jit(make_train(c, agent=_toy_agent(spec)))(jax.random.PRNGKey(0))
+    assert int(carry.agent.updates) == c.total_steps - c.learning_starts + 1  # once per step from warm-up's end
+    assert log.metrics["mean_reward"].shape == (c.total_steps,) and bool(log.updated[-1])
+    assert int(carry.episodes) > 10 and int(carry.replay.size) == 2 * c.total_steps
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_same_seed_same_numbers_and_chunks_equal_one_long_scan(algorithm):
+    c = TINY.replace(algorithm=algorithm)
+    keys = jax.random.split(jax.random.PRNGKey(11), 2)
+    a = run(c, keys, progress=False, stop_when_solved=False)  # 3 chunks of 100 steps
+    b = run(c, keys, progress=False, stop_when_solved=False)
+    long = run(c.replace(chunk_steps=300), keys, progress=False, stop_when_solved=False)  # one scan of 300
+    for other in (b, long):
+        chex.assert_trees_all_equal(a.log, other.log)
+        chex.assert_trees_all_equal(jax.tree.map(np.asarray, a.carry.agent), jax.tree.map(np.asarray, other.carry.agent))
+    assert not np.array_equal(a.log.metrics["critic_loss"][0], a.log.metrics["critic_loss"][1])  # the seeds differ
+    assert a.log.updated[0, c.learning_starts - 1] and not a.log.updated[0, c.learning_starts - 2]
+    assert len(_Program.get(c, runs_sharding(2)[0], 1)._compiled) == 2  # one program per chunk length, none retraced
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, tmp_path):
+    c = TINY.replace(algorithm=algorithm)
+    keys = jax.random.split(jax.random.PRNGKey(4), 2)
+    whole = run(c, keys, progress=False, stop_when_solved=False)
+
+    def stop_after_two(steps, carry):
+        if steps == 200:
+            raise KeyboardInterrupt
+
+    path = tmp_path / "ckpt.npz"
+    with pytest.raises(KeyboardInterrupt):
+        run(c, keys, progress=False, stop_when_solved=False, checkpoint=path, on_chunk=stop_after_two)
+    resumed = run(c, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
+    assert resumed.resumed_from == 200
+    chex.assert_trees_all_equal(resumed.log, whole.log)
+    chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.agent), jax.tree.map(np.asarray, whole.carry.agent))
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_every_algorithm_beats_the_random_policy(algorithm):
+    """12k env steps (1k of them the random warm-up) of each algorithm's default config, 2
+    seeds, one per CPU device.
+
+    The random policy averages 0.0156 per episode in 18-step episodes (tests/test_env.py; an
+    untouched serve lasts 15). A run that learned returns the ball: its last 100 episodes
+    average several times that, in longer rallies."""
+    c = Config(algorithm=algorithm, total_steps=12_000, buffer_size=24_000, chunk_steps=12_000)
+    r = run(c, jax.random.split(jax.random.PRNGKey(0), 2), progress=False, stop_when_solved=False)
+    for i in range(2):
+        scores, lengths = episodes(r.log.done[i], r.log.score[i], r.log.length[i])
+        print(f"{algorithm} seed {i}: last-100 average {scores[-100:].mean():.3f}, length {lengths[-100:].mean():.1f}")
+        assert scores[-100:].mean() > 0.05
+        assert lengths[-100:].mean() > 22
