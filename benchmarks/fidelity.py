@@ -3,7 +3,8 @@ docs/fidelity.md arise, and the best score of a scripted full-state controller.
 
 * Random policy: uniform actions in --envs auto-resetting envs for --steps env steps: mean
   episode score (max over agents), share of episodes scoring > 0, mean length; the share of
-  racket sub-steps pushed past the court-half limit (the net region); and, counted sub-step
+  racket sub-steps whose integrated pose lies past the court-half limit (x > -1, toward the
+  net); and, counted sub-step
   by sub-step, the cases docs/fidelity.md decides: a net contact while the ball overlaps the
   over-net trigger (by the sub-step it falls on), an over-net exit in the same sub-step as a
   racket's first touch, and a racket impulse that leaves the ball faster than 9 m/s.
@@ -61,7 +62,6 @@ def substep_events(envs: int, steps: int, key: jax.Array) -> dict:
                 speed = jnp.maximum(jnp.abs(new.bvx), jnp.abs(new.bvy))
                 ev = {
                     "past_limit": alive * jnp.sum(jnp.stack(new.u) > T.HALF_COURT_LIMIT),
-                    "at_old_net_clamp": alive * jnp.sum(jnp.stack(new.u) >= T.RACKET_MAX_U - 1e-6),
                     "net_in_trigger": alive & terminal & new.in_plane,
                     "net_in_trigger_last_substep": alive & terminal & new.in_plane & (i == T.SUBSTEPS - 1),
                     "exit_with_touch": alive & left & jnp.any(first_touch),

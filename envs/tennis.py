@@ -87,7 +87,7 @@ AABB_HALF = (
     HALF_NORMAL * NORMAL[1] + HALF_FACE * abs(FACE[1]),
 )
 RACKET_MIN_U = -WALL_INNER - CENTRE_OFFSET[0] + AABB_HALF[0]  # -10.8998: the back wall
-RACKET_MAX_U = -NET_HALF_WIDTH - CENTRE_OFFSET[0] - AABB_HALF[0]  # -0.8466: the net
+RACKET_MAX_U = HALF_COURT_LIMIT + DT * RACKET_SPEED  # -0.4: the teleported pose plus one sub-step at 30 m/s
 RACKET_REST_Y = FLOOR_TOP - CENTRE_OFFSET[1] + AABB_HALF[1]  # -1.8522: the floor
 
 SERVE_X = (6.0, 8.0)
@@ -109,8 +109,11 @@ class TennisPhysics:
 
     racket_pos, racket_vel: (2, 2) [agent A/B, (x, y)]; ball_pos, ball_vel: (2,);
     last_hit: int32 () in {-1 (nobody since the serve), 0 (A), 1 (B)};
-    in_plane: bool (), the ball overlaps the over-net trigger;
-    touching: bool (2,), the ball is in contact with each racket (for OnCollisionEnter).
+    in_plane: bool (), the ball overlaps the over-net trigger (as the trigger last saw it);
+    touching: bool (2,), the ball is in contact with each racket (for OnCollisionEnter);
+    kicked: bool (), a racket impulse changed the ball's velocity in the last sub-step, so the
+    next one moves it unclamped (PhysX integrates the post-contact velocity before
+    TennisArea's next +-9 clamp).
     """
 
     racket_pos: jax.Array
@@ -120,6 +123,7 @@ class TennisPhysics:
     last_hit: jax.Array
     in_plane: jax.Array
     touching: jax.Array
+    kicked: jax.Array
 
 
 def serve(rng: jax.Array) -> TennisPhysics:
@@ -137,6 +141,7 @@ def serve(rng: jax.Array) -> TennisPhysics:
         last_hit=jnp.int32(-1),
         in_plane=jnp.bool_(False),
         touching=jnp.zeros((2,), bool),
+        kicked=jnp.bool_(False),
     )
 
 
@@ -165,6 +170,7 @@ class _Bodies(NamedTuple):
     last_hit: jax.Array
     in_plane: jax.Array
     touching: tuple
+    kicked: jax.Array
 
 
 def _unpack(ps: TennisPhysics) -> _Bodies:
@@ -176,7 +182,7 @@ def _unpack(ps: TennisPhysics) -> _Bodies:
         vy=tuple(ps.racket_vel[i, 1] for i in range(2)),
         bx=ps.ball_pos[0], by=ps.ball_pos[1], bvx=ps.ball_vel[0], bvy=ps.ball_vel[1],
         last_hit=ps.last_hit, in_plane=ps.in_plane,
-        touching=(ps.touching[0], ps.touching[1]),
+        touching=(ps.touching[0], ps.touching[1]), kicked=ps.kicked,
     )
 
 
@@ -186,7 +192,7 @@ def _pack(b: _Bodies) -> TennisPhysics:
         racket_vel=jnp.stack([MIRROR * jnp.stack(b.vu), jnp.stack(b.vy)], 1),
         ball_pos=jnp.stack([b.bx, b.by]),
         ball_vel=jnp.stack([b.bvx, b.bvy]),
-        last_hit=b.last_hit, in_plane=b.in_plane, touching=jnp.stack(b.touching),
+        last_hit=b.last_hit, in_plane=b.in_plane, touching=jnp.stack(b.touching), kicked=b.kicked,
     )
 
 
@@ -216,40 +222,47 @@ def _ball_racket_contact(u, y, ball_u, ball_y):
 def _substep(b: _Bodies, action: jax.Array):
     """One 0.02 s physics step. Returns (bodies, +0.1 rewards (A, B), terminal, faulty agent)."""
     m = (1.0, -1.0)
-    # The TennisArea ball clamp, then semi-implicit Euler (as PhysX integrates).
-    bvx = jnp.clip(b.bvx, -BALL_SPEED_CLIP, BALL_SPEED_CLIP)
-    bvy = jnp.clip(b.bvy, -BALL_SPEED_CLIP, BALL_SPEED_CLIP) + GRAVITY * DT
+    # The TennisArea ball clamp (skipped right after a racket impulse: PhysX has already moved
+    # the ball one step at its post-contact speed), then semi-implicit Euler.
+    clamp = lambda v: jnp.where(b.kicked, v, jnp.clip(v, -BALL_SPEED_CLIP, BALL_SPEED_CLIP))
+    bvx = clamp(b.bvx)
+    bvy = clamp(b.bvy) + GRAVITY * DT
     bx, by = b.bx + DT * bvx, b.by + DT * bvy
 
     rackets = []
     for i in range(2):
-        # AgentAction (every physics step): move, jump on the height test, half-court teleport.
+        # AgentAction (every physics step): move, jump on the height test, half-court teleport,
+        # then PhysX integrates from the teleported pose (up to x = -0.4 at a0 = 1).
         vu = RACKET_SPEED * action[i, 0]
         jump = (action[i, 1] > 0.5) & (b.y[i] < JUMP_MAX_Y)
         vy = jnp.where(jump, JUMP_SPEED, b.vy[i]) + GRAVITY * DT
         u = jnp.minimum(b.u[i], HALF_COURT_LIMIT) + DT * vu
         y = b.y[i] + DT * vy
-        # Floor, back wall and net: inelastic clamps of the box's extreme corners.
-        at_back, at_net, at_floor = u <= RACKET_MIN_U, u >= RACKET_MAX_U, y <= RACKET_REST_Y
-        vu = jnp.where(at_back, jnp.maximum(vu, 0.0), jnp.where(at_net, jnp.minimum(vu, 0.0), vu))
+        # Floor and back wall: inelastic clamps of the box's extreme corners. The net never
+        # touches the racket: PhysX's contacts see it at the teleported pose, 0.153 m away.
+        at_back, at_floor = u <= RACKET_MIN_U, y <= RACKET_REST_Y
+        vu = jnp.where(at_back, jnp.maximum(vu, 0.0), vu)
         vy = jnp.where(at_floor, jnp.maximum(vy, 0.0), vy)
-        u, y = jnp.clip(u, RACKET_MIN_U, RACKET_MAX_U), jnp.maximum(y, RACKET_REST_Y)
-        rackets.append((u, y, vu, vy, at_back, at_net, at_floor))
+        u, y = jnp.maximum(u, RACKET_MIN_U), jnp.maximum(y, RACKET_REST_Y)
+        rackets.append((u, y, vu, vy, at_back, at_floor))
 
     # Ball vs rackets, both from the same pre-contact ball state: a normal impulse against the
     # racket's mass 4, where a racket pressed into the floor or a wall cannot give way along
     # that axis (the coupled contact PhysX's solver converges to); then the ball is projected
-    # out of the box.
+    # out of the box. The racket collides where discrete detection next sees it: at its pose
+    # after the next teleport, min(u, -1), never past the court-half limit.
     new_rackets, touch, d_bvx, d_bvy, d_bx, d_by = [], [], 0.0, 0.0, 0.0, 0.0
-    for i, (u, y, vu, vy, at_back, at_net, at_floor) in enumerate(rackets):
-        n_u, n_y, depth = _ball_racket_contact(u, y, m[i] * bx, by)
+    kicked = jnp.bool_(False)
+    for i, (u, y, vu, vy, at_back, at_floor) in enumerate(rackets):
+        n_u, n_y, depth = _ball_racket_contact(jnp.minimum(u, HALF_COURT_LIMIT), y, m[i] * bx, by)
         touching = depth > 0
-        free_u = ~((at_back & (n_u > 0)) | (at_net & (n_u < 0)))
+        free_u = ~(at_back & (n_u > 0))
         free_y = ~(at_floor & (n_y > 0))
         v_n = (m[i] * bvx - vu) * n_u + (bvy - vy) * n_y
         restitution = jnp.where(-v_n >= BOUNCE_THRESHOLD, 1.0, 0.0)
         inv_mass = 1.0 / BALL_MASS + (jnp.where(free_u, n_u**2, 0.0) + jnp.where(free_y, n_y**2, 0.0)) / RACKET_MASS
         impulse = jnp.where(touching & (v_n < 0), -(1.0 + restitution) * v_n / inv_mass, 0.0)
+        kicked = kicked | (impulse > 0)
         d_bvx = d_bvx + m[i] * impulse * n_u / BALL_MASS
         d_bvy = d_bvy + impulse * n_y / BALL_MASS
         push = jnp.where(touching, depth, 0.0)
@@ -260,15 +273,17 @@ def _substep(b: _Bodies, action: jax.Array):
         touch.append(touching)
     bvx, bvy, bx, by = bvx + d_bvx, bvy + d_bvy, bx + d_bx, by + d_by
 
-    # HitWall callbacks, in order: racket touched, over-net trigger left, terminal collider.
-    last_hit = jnp.where(touch[1] & ~b.touching[1], 1, jnp.where(touch[0] & ~b.touching[0], 0, b.last_hit))
+    # HitWall callbacks, in Unity's order: trigger callbacks (the over-net exit, credited
+    # through lastAgentHit as it stood, which then becomes A), then collision callbacks (a
+    # racket's first touch, then a terminal collider).
     in_plane = bx**2 + (by - jnp.clip(by, TRIGGER_BOTTOM, TRIGGER_TOP)) ** 2 < BALL_RADIUS**2
     left_plane = b.in_plane & ~in_plane
     hit_reward = (
-        jnp.where(left_plane & (last_hit == 0), HIT_REWARD, 0.0),
-        jnp.where(left_plane & (last_hit != 0), HIT_REWARD, 0.0),
+        jnp.where(left_plane & (b.last_hit == 0), HIT_REWARD, 0.0),
+        jnp.where(left_plane & (b.last_hit != 0), HIT_REWARD, 0.0),
     )
-    last_hit = jnp.where(left_plane, 0, last_hit)
+    last_hit = jnp.where(left_plane, 0, b.last_hit)
+    last_hit = jnp.where(touch[1] & ~b.touching[1], 1, jnp.where(touch[0] & ~b.touching[0], 0, last_hit))
 
     net_dx = bx - jnp.clip(bx, -NET_HALF_WIDTH, NET_HALF_WIDTH)
     net_dy = by - jnp.clip(by, NET_BOTTOM, NET_TOP)
@@ -285,7 +300,7 @@ def _substep(b: _Bodies, action: jax.Array):
         vu=tuple(r[2] for r in new_rackets),
         vy=tuple(r[3] for r in new_rackets),
         bx=bx, by=by, bvx=bvx, bvy=bvy,
-        last_hit=last_hit.astype(jnp.int32), in_plane=in_plane, touching=tuple(touch),
+        last_hit=last_hit.astype(jnp.int32), in_plane=in_plane, touching=tuple(touch), kicked=kicked,
     )
     return new, hit_reward, terminal, faulty
 
@@ -362,21 +377,29 @@ class Tennis(Env):
             jax.debug.callback(check_action, action)
         action = jnp.clip(jnp.where(jnp.isnan(action), 0.0, action), -1.0, 1.0)
 
-        def substep(carry, _):
+        def substep(carry, i):
             bodies, reward, alive = carry
             new, hit_reward, terminal, faulty = _substep(bodies, action)
             ends = alive & terminal
             reward = tuple(
                 # SetReward(0) wipes the other agent's step reward; the faulty one loses 0.01.
-                jnp.where(ends, jnp.where(faulty == i, r + h + FAULT_REWARD, 0.0), jnp.where(alive, r + h, r))
-                for i, (r, h) in enumerate(zip(reward, hit_reward))
+                jnp.where(ends, jnp.where(faulty == a, r + h + FAULT_REWARD, 0.0), jnp.where(alive, r + h, r))
+                for a, (r, h) in enumerate(zip(reward, hit_reward))
             )
+            # MatchReset: lastAgentHit = -1 and the ball is teleported to the serve, but the
+            # over-net trigger still holds it: its exit fires on the next physics step and pays
+            # B. Within this env step when sub-steps remain; otherwise on the next episode's
+            # first sub-step (the carried in_plane, see carry_over).
+            exits = ends & new.in_plane & (i < SUBSTEPS - 1)
+            reward = (reward[0], reward[1] + jnp.where(exits, HIT_REWARD, 0.0))
+            new = new._replace(last_hit=jnp.where(ends, jnp.where(exits, 0, -1), new.last_hit).astype(jnp.int32),
+                               in_plane=jnp.where(exits, False, new.in_plane))
             bodies = jax.tree.map(lambda n, o: jnp.where(alive, n, o), new, bodies)
             return (bodies, reward, alive & ~terminal), None
 
         zero = jnp.float32(0.0)
         carry = (_unpack(state.pipeline_state), (zero, zero), jnp.bool_(True))
-        (bodies, reward, alive), _ = jax.lax.scan(substep, carry, None, length=SUBSTEPS)
+        (bodies, reward, alive), _ = jax.lax.scan(substep, carry, jnp.arange(SUBSTEPS))
         terminated = ~alive
         reward = jnp.stack(reward).astype(jnp.float32)
         ps = _pack(bodies)
@@ -394,6 +417,15 @@ class Tennis(Env):
         )
         done = (terminated | truncation).astype(jnp.float32)
         return state.replace(pipeline_state=ps, obs=obs, reward=reward, done=done, info=info)
+
+    def carry_over(self, finished: State, new: State) -> State:
+        """The next episode's first state after ``finished`` ended (``envs.AutoReset`` calls
+        it): HitWall's lastAgentHit and the over-net trigger's hold on the ball outlive
+        MatchReset in Unity. After an ordinary end they are the serve's own (-1, not held)."""
+        ps = finished.pipeline_state
+        # a time limit resets like any end (lastAgentHit = -1); a terminal step has set it already
+        last_hit = jnp.where(finished.info["terminated"] > 0, ps.last_hit, -1).astype(jnp.int32)
+        return new.replace(pipeline_state=new.pipeline_state.replace(last_hit=last_hit, in_plane=ps.in_plane))
 
     num_agents = 2
     """Rackets: A (left, row 0) and B (right, row 1)."""

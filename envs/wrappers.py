@@ -32,6 +32,8 @@ class AutoReset(Wrapper):
         rng, sub = jax.random.split(state.info["rng"])
         stepped = self.env.step(state, action)
         fresh = self.env.reset(sub)
+        if hasattr(self.env, "carry_over"):  # what of a finished episode the next one inherits
+            fresh = self.env.carry_over(stepped, fresh)
         done = stepped.done > 0
         pick = lambda new, old: jnp.where(done, new, old)
         info = dict(stepped.info)

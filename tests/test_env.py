@@ -136,9 +136,30 @@ def test_ball_out_past_wall_b_after_b_hit_is_charged_to_b():
 
 
 def test_net_with_nobody_to_blame_is_charged_to_b():
-    last = play(scripted([0.0, 2.0]), [STILL] * 40)[-1]  # lastAgentHit = -1: the "else" branch
+    # A ball nobody touched runs into the net's side, below the over-net trigger.
+    last = play(scripted([-1.5, -2.5], ball_vel=(9.0, 0.0)), [STILL] * 40)[-1]  # lastAgentHit = -1: the "else" branch
     np.testing.assert_allclose(last.reward, [0.0, -0.01])
     assert last.info["terminated"] == 1
+
+
+def test_a_net_fault_inside_the_trigger_pays_b_when_matchreset_moves_the_ball_out():
+    """The trigger still holds the ball when MatchReset teleports it away: its exit fires on
+    the next physics step, with lastAgentHit = -1 (B is paid), and sets lastAgentHit to A for
+    the next serve."""
+    # Dropped onto the net top through the trigger: the fault falls on an early sub-step, so
+    # the exit pays B within the same env step (B's fault -0.01, then +0.1).
+    s = _auto(scripted([0.0, 2.0]))
+    while not s.done:
+        s = AUTO_STEP(s, STILL)
+    np.testing.assert_allclose(s.reward, [0.0, 0.09], atol=1e-7)
+    assert int(s.pipeline_state.last_hit) == 0 and not s.pipeline_state.in_plane  # the next serve's lastAgentHit is A
+    # The fault on the last of the 5 sub-steps: the exit fires on the next episode's first one.
+    ended = AUTO_STEP(_auto(scripted([0.0, -0.05], ball_vel=(0.0, -5.0), last_hit=0, in_plane=True)), STILL)
+    np.testing.assert_allclose(ended.reward, [-0.01, 0.0], atol=1e-7)  # A's last touch: A's fault
+    assert ended.done == 1 and bool(ended.pipeline_state.in_plane) and int(ended.pipeline_state.last_hit) == -1
+    first = AUTO_STEP(ended, STILL)
+    np.testing.assert_allclose(first.reward, [0.0, 0.1], atol=1e-7)
+    assert int(first.pipeline_state.last_hit) == 0 and first.done == 0
 
 
 def test_set_reward_zero_wipes_the_other_agents_step_reward():
@@ -226,6 +247,11 @@ WILD = st.one_of(
 )
 AUTO = AutoReset(Tennis())
 AUTO_STEP = jax.jit(AUTO.step)
+
+
+def _auto(state):
+    """An auto-resetting env's state that starts from a scripted one."""
+    return AutoReset._with_finals(state, state, jax.random.PRNGKey(9))
 ALLOWED_CENTS = {0, 10, 20, -1, 9, 19}  # 0.1 per net crossing (at most 2 per step), -0.01 fault
 
 
@@ -336,3 +362,62 @@ def test_render_frames_and_gif(tmp_path):
     assert path.read_bytes()[:6] == b"GIF89a"
     with pytest.raises(ValueError, match="one env"):
         render_frames(jax.tree.map(lambda x: x[None], traj))
+
+
+# --- the racket at the net, and the order of Unity's callbacks ----------------------------------
+
+def test_a_racket_pushed_at_the_net_reads_the_integrated_pose_past_the_court_half_limit():
+    """AgentAction teleports the racket to x = -1 before every physics step, then PhysX moves it
+    one sub-step at 30 m/s: the observation reads x = -1 + 0.02 * 30 = -0.4 and vx = 30."""
+    s = ENV.reset(jax.random.PRNGKey(0))
+    for s in play(s, [[[1.0, 0.0], [1.0, 0.0]]] * 6):
+        pass
+    np.testing.assert_allclose(s.obs[:, -8], -0.4, atol=1e-5)  # own x, both agents (mirrored)
+    np.testing.assert_allclose(s.obs[:, -6], 30.0, atol=1e-4)  # own vx
+    np.testing.assert_allclose(s.pipeline_state.racket_pos[:, 0], [-0.4, 0.4], atol=1e-5)
+
+
+def _contact_height(ball_u, racket_u):
+    """A racket height at which the box, at ``racket_u``, overlaps a ball at (ball_u, 0)."""
+    for y in np.linspace(-4.0, 4.0, 801):
+        if float(T._ball_racket_contact(racket_u, y, ball_u, 0.0)[2]) > 0.05:
+            return float(y)
+    raise AssertionError("no contact height")
+
+
+def test_a_racket_at_the_net_collides_at_its_teleported_pose():
+    """Discrete detection sees the racket at x = -1 (after the teleport), never at the -0.4 the
+    observation reads: a ball that only the integrated pose would reach is not touched."""
+    y = _contact_height(-0.3, -0.4)  # touches a racket at -0.4 ...
+    assert float(T._ball_racket_contact(-1.0, y, -0.3, 0.0)[2]) <= 0  # ... but not one at -1
+    ps = T.serve(jax.random.PRNGKey(0)).replace(racket_pos=jnp.array([[-1.0, y], [7.0, T.RACKET_REST_Y]]),
+                                                ball_pos=jnp.array([-0.3, 0.0]), ball_vel=jnp.zeros(2))
+    new, *_ = T._substep(T._unpack(ps), jnp.array([[1.0, 0.0], [0.0, 0.0]]))
+    assert not bool(new.touching[0]) and float(new.u[0]) == pytest.approx(-0.4, abs=1e-5)
+
+
+def test_the_over_net_exit_is_credited_before_the_receivers_touch():
+    """Unity runs trigger callbacks before collision callbacks: a shot that leaves the over-net
+    trigger in the sub-step the receiver first touches it pays the shooter (A), and leaves
+    lastAgentHit with the receiver (B)."""
+    def shot(y):  # the ball leaves the trigger (|x| < 0.5) this sub-step, toward B's racket at height y
+        ps = T.serve(jax.random.PRNGKey(0)).replace(
+            racket_pos=jnp.array([[-7.0, T.RACKET_REST_Y], [1.0, y]]), ball_pos=jnp.array([0.34, 0.0]),
+            ball_vel=jnp.array([9.0, 0.1]), last_hit=jnp.int32(0), in_plane=jnp.bool_(True))
+        return T._substep(T._unpack(ps), jnp.zeros((2, 2)))
+
+    met = [y for y in np.linspace(-1.8, 2.0, 381) if bool(shot(y)[0].touching[1]) and not bool(shot(y)[0].in_plane)]
+    assert met, "no racket height where B's first touch and the exit share a sub-step"
+    new, hit_reward, terminal, _ = shot(met[0])
+    assert not bool(terminal)
+    np.testing.assert_allclose([float(h) for h in hit_reward], [0.1, 0.0], atol=1e-7)
+    assert int(new.last_hit) == 1
+
+
+def test_the_ball_moves_one_sub_step_at_its_post_contact_speed_before_the_clamp():
+    b = T._unpack(T.serve(jax.random.PRNGKey(0)).replace(ball_pos=jnp.array([-3.0, 2.0]), ball_vel=jnp.array([-14.0, 12.0])))
+    free, *_ = T._substep(b._replace(kicked=jnp.bool_(True)), jnp.zeros((2, 2)))
+    clamped, *_ = T._substep(b, jnp.zeros((2, 2)))
+    np.testing.assert_allclose(float(free.bx), -3.0 - 0.02 * 14.0, rtol=1e-6)
+    np.testing.assert_allclose(float(clamped.bx), -3.0 - 0.02 * 9.0, rtol=1e-6)
+    assert not bool(free.kicked) and float(clamped.bvx) == -9.0
