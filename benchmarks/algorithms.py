@@ -44,7 +44,7 @@ def main() -> None:
         fmt = lambda v: "-" if v is None else f"{v:.0f}"
         iqr = summary["iqr_episodes"]
         rows.append([name, f"{summary['solved']}/{summary['seeds']}", fmt(summary["median_episodes"]),
-                     f"{fmt(iqr[0])}-{fmt(iqr[1])}", fmt(summary["median_seconds_to_solve"]),
+                     f"{fmt(iqr[0])} to {'unsolved' if iqr[1] is None else fmt(iqr[1])}", fmt(summary["median_seconds_to_solve"]),
                      f"{summary['env_steps_per_second']:.0f}", PUBLISHED[name]])
         print(rows[-1], flush=True)
     write("algorithms", {"total_steps": args.total_steps, "max_episodes": args.max_episodes, "algorithms": results})

@@ -5,7 +5,7 @@ auto-resetting Tennis envs, warm-up 0, for --steps vector steps as one chunk, th
 ``jaxddpg.runner`` (the CLIs' path). Compile seconds are the runner's (init and chunk);
 throughput is the median of --repeats, compile excluded. ``--updates-per-step`` and
 ``--update-every`` set how many updates run per vector step. Runs unchanged on a GPU.
-Writes benchmarks/results/many_envs.json.
+Writes benchmarks/results/many_envs.json (many_envs_u<U>_k<K>.json for other update settings).
 
     python -m benchmarks.many_envs [--envs 1 16 256 1024 4096] [--steps 500] [--update-every 1]
 """
@@ -52,9 +52,10 @@ def main() -> None:
         result = {"num_envs": n, "vector_steps": args.steps, "compile_seconds": round(first.compile_seconds, 2),
                   "seconds": times, "env_steps_per_s": n * args.steps / seconds, "updates_per_s": updates / seconds}
         results.append(result)
-        rows.append([n, f"{first.compile_seconds:.1f}", result["env_steps_per_s"], result["updates_per_s"]])
+        rows.append([n, f"{first.compile_seconds:.1f}", f"{result['env_steps_per_s']:,.0f}", f"{result['updates_per_s']:,.0f}"])
         print(rows[-1], flush=True)
-    path = write("many_envs", {"config": {"batch_size": Config.batch_size, "hidden": list(Config.hidden), "norm": Config.norm,
+    default = args.updates_per_step == 1 and args.update_every == 1
+    path = write("many_envs" if default else f"many_envs_u{args.updates_per_step}_k{args.update_every}", {"config": {"batch_size": Config.batch_size, "hidden": list(Config.hidden), "norm": Config.norm,
                                           "updates_per_step": args.updates_per_step, "update_every": args.update_every,
                                           "device": str(jax.devices()[0].device_kind)},
                                "repeats": args.repeats, "settings": results})

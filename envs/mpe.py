@@ -6,7 +6,7 @@ thin: JaxMARL's own ``SimpleSpreadMPE`` steps the world; here its per-agent dict
 (agents, ...) arrays, and an action in [-1, 1]^5 is mapped to JaxMARL's [0, 1]^5 (no-op,
 left, right, down, up forces) by (a + 1) / 2. Episodes are truncated after ``max_steps``
 (25, JaxMARL's default) and never terminate, so the learner always bootstraps. Needs the
-``mpe`` extra (``pip install jaxddpg[mpe]``).
+``jaxmarl`` extra (``pip install "jaxddpg[jaxmarl]"``).
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ class SimpleSpread(Env):
                 from jaxmarl.environments.mpe.default_params import CONTINUOUS_ACT
                 from jaxmarl.environments.mpe.simple_spread import SimpleSpreadMPE
         except ImportError as e:
-            raise ImportError("the mpe-spread env needs JaxMARL: pip install 'jaxddpg[mpe]'") from e
+            raise ImportError("the mpe-spread env needs JaxMARL: pip install 'jaxddpg[jaxmarl]'") from e
         if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
             raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
         self.max_steps = max_steps

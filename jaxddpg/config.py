@@ -41,7 +41,7 @@ class Config:
     twin critics, target smoothing, delayed actor)."""
     env: str = "tennis"
     """Multi-agent env: tennis (Unity ML-Agents v0.4 Tennis) or mpe-spread (JaxMARL's MPE
-    simple_spread with continuous actions; needs the ``mpe`` extra)."""
+    simple_spread with continuous actions; needs the ``jaxmarl`` extra)."""
     total_steps: int = 300_000
     """Env-step budget per seed (each env step moves every agent once, in every parallel env)."""
     num_envs: int = 1

@@ -1,5 +1,19 @@
 """Two XLA CPU devices for the whole suite, so the sharded code path runs in every test that
-goes through ``jaxddpg.runner`` (set before any test touches a JAX backend)."""
-from jaxddpg.devices import use_cpu_cores
+goes through ``jaxddpg.runner`` (set before any test touches a JAX backend).
+
+The suite compiles the same tiny programs in many tests and in the subprocesses some tests
+start, so it shares one persistent XLA compilation cache, new for each session (a cached
+executable is the one that would be compiled: the numbers do not change)."""
+import atexit
+import os
+import shutil
+import tempfile
+
+_cache = tempfile.mkdtemp(prefix="jaxddpg-tests-xla-")
+atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _cache)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+
+from jaxddpg.devices import use_cpu_cores  # noqa: E402
 
 use_cpu_cores(2)

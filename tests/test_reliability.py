@@ -16,7 +16,7 @@ import pytest
 from envs.tennis import Tennis
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import Config
-from jaxddpg.loop import make_chunks
+from jaxddpg.loop import make_chunks, replay_bytes
 from jaxddpg.runner import check_memory, run
 
 TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none")
@@ -38,8 +38,8 @@ def test_checkpoint_round_trip_keeps_the_previous_and_refuses_damage(tmp_path):
     loaded, logs, header = ckpt.load(path, carry, {"fingerprint": "abc"})
     chex.assert_trees_all_equal(loaded, jax.tree.map(np.asarray, carry))
     np.testing.assert_array_equal(logs["score"], log.score)
-    assert header["steps_done"] == 150 and header["replay_rows"] == 300  # 150 steps x 2 agents
-    assert path.stat().st_size < 2 * 2048 * 53 * 4  # only the filled rows of two buffers are stored
+    assert header["steps_done"] == 150 and header["replay_rows"] == 150  # one joint row per env step
+    assert path.stat().st_size < replay_bytes(TINY)  # only the filled rows (2 x 150 of 1024 per buffer) are stored
     ckpt.save(path, carry, {}, {"fingerprint": "abc", "steps_done": 150})
     assert ckpt.previous(path).exists()  # the last good one is kept
 

@@ -152,9 +152,10 @@ def test_bad_config_values_name_the_field(change, field):
         Config(**change)
 
 
-def test_train_cli_smoke_writes_every_file(tmp_path):
+@pytest.mark.parametrize("algorithm", ["ddpg", "maddpg"])  # one shared, one per-agent (stacked) policy
+def test_train_cli_smoke_writes_every_file(algorithm, tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "jaxddpg.train", "--total-steps", "400", "--learning-starts", "200",
+    cmd = [sys.executable, "-m", "jaxddpg.train", "--algorithm", algorithm, "--total-steps", "400", "--learning-starts", "200",
            "--buffer-size", "4096", "--batch-size", "64", "--chunk-steps", "200", "--hidden", "16", "16",
            "--no-progress", "--out", str(out)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -165,6 +166,7 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
     for key in ("solved_episode", "episodes", "env_steps", "wall_seconds", "compile_seconds", "final_avg100", "max_avg100", "config", "seed"):
         assert key in results
     assert results["env_steps"] == 400 and results["config"]["hidden"] == [16, 16]
+    assert results["algorithm"] == results["config"]["algorithm"] == algorithm and results["env"] == "tennis"
     rows = (out / "scores.csv").read_text().splitlines()
     assert rows[0] == "episode,score,avg100,length" and len(rows) == results["episodes"] + 1
     # The same --out again is refused: nothing a user saved is overwritten without --force.
@@ -174,4 +176,5 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
                         capture_output=True, text=True, timeout=300)
     assert ev.returncode == 0, ev.stderr
     assert (out / "match.gif").read_bytes()[:6] == b"GIF89a"
-    assert json.loads((out / "evaluation.json").read_text())["episodes"] == 4
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    assert evaluation["episodes"] == 4 and evaluation["algorithm"] == algorithm
