@@ -113,13 +113,16 @@ SHARDED = textwrap.dedent("""
 def test_a_sharded_run_set_equals_the_unsharded_one(tmp_path):
     """3 runs over 4 devices (padded to 4, one per device) against the same 3 runs on 1 device,
     for every algorithm."""
-    results = {}
-    for devices in (4, 1):
-        path = tmp_path / f"d{devices}.npz"
+    procs = {}
+    for devices in (4, 1):  # both at once: each compiles its own programs
         env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
-        done = subprocess.run([sys.executable, "-c", SHARDED, str(devices), str(path)], capture_output=True, text=True, timeout=300, env=env)
-        assert done.returncode == 0, done.stderr
-        with np.load(path) as z:
+        procs[devices] = subprocess.Popen([sys.executable, "-c", SHARDED, str(devices), str(tmp_path / f"d{devices}.npz")],
+                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    results = {}
+    for devices, proc in procs.items():
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+        with np.load(tmp_path / f"d{devices}.npz") as z:
             results[devices] = {k: z[k] for k in z.files}
     assert results[4]["ddpg/critic_loss"].shape == (3, 300) and results[4]["maddpg/critic_loss"].shape == (3, 300, 2)
     assert len(results[1]) == 4 * 4

@@ -152,8 +152,10 @@ def test_bad_config_values_name_the_field(change, field):
         Config(**change)
 
 
-@pytest.mark.parametrize("algorithm", ["ddpg", "maddpg"])  # one shared, one per-agent (stacked) policy
-def test_train_cli_smoke_writes_every_file(algorithm, tmp_path):
+def test_train_cli_smoke_writes_every_file(tmp_path):
+    """The CLIs end to end with a per-agent algorithm (stacked networks; the shared ddpg's
+    train CLI runs in tests/test_reliability.py)."""
+    algorithm = "maddpg"
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "jaxddpg.train", "--algorithm", algorithm, "--total-steps", "400", "--learning-starts", "200",
            "--buffer-size", "4096", "--batch-size", "64", "--chunk-steps", "200", "--hidden", "16", "16",

@@ -143,8 +143,21 @@ def q_stats(critic_loss, actor_loss, q) -> dict:
             "q_min": jnp.min(q)}
 
 
+def each(fn, *stacked):
+    """``fn`` over the leading axis of ``stacked`` (per-agent learners, twin critics), as a loop.
+
+    Not ``vmap``: vmapped matrix products become batched dot_generals, whose rounding on
+    XLA:CPU changes with how many runs share a device; one by one, a run's numbers stay the
+    same on every device layout (tests/test_sweep.py checks it)."""
+    return jax.lax.map(lambda args: fn(*args), stacked)
+
+
 def per_agent_policy(actor):
     """The policy of stacked per-agent actors: actor variables with a leading agents axis,
     obs (..., N, O) -> action (..., N, A), agent i acting with actor i."""
-    one = lambda v, o: apply(actor, v, o)[0]
-    return jax.vmap(one, in_axes=(0, -2), out_axes=-2)
+
+    def policy(actor_vars, obs):
+        actions = each(lambda v, o: apply(actor, v, o)[0], actor_vars, jnp.moveaxis(obs, -2, 0))
+        return jnp.moveaxis(actions, 0, -2)
+
+    return policy

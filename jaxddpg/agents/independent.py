@@ -1,20 +1,18 @@
 """Independent DDPG: one actor, one critic and one optimiser per agent, each learning from its
 own observations, actions and rewards only, as if the other agents were part of the env.
 
-It is shared DDPG's learner vmapped over a leading agents axis: the agents never share
-parameters, gradients or statistics.
+It is shared DDPG's learner over a leading agents axis: the agents never share parameters,
+gradients or statistics.
 """
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 
 from jaxddpg import replay
 from jaxddpg.agents import ddpg
-from jaxddpg.agents.base import Agent, Spec, make_agent, per_agent_policy
+from jaxddpg.agents.base import Agent, Spec, each, make_agent, per_agent_policy
 from jaxddpg.config import Config
-
-# A joint batch, split so that agent i's learner sees column i of the per-agent fields.
-_PER_AGENT = replay.Transitions(obs=1, action=1, reward=1, next_obs=1, terminated=None, truncated=None)
 
 
 def make(c: Config, spec: Spec) -> Agent:
@@ -24,9 +22,15 @@ def make(c: Config, spec: Spec) -> Agent:
         one = lambda k: ddpg.init_learner(k, c, spec.obs_size, spec.action_size)
         return jax.vmap(one)(jax.random.split(key, spec.num_agents))
 
-    def update(learner, batch, key, hyper):
-        one = lambda l, b: ddpg.update(l, b, hyper, c, spec.action_size)
-        return jax.vmap(one, in_axes=(0, _PER_AGENT))(learner, batch)
+    def update(learner, batch: replay.Transitions, key, hyper):
+        # agent i's learner sees column i of the per-agent fields, and the shared flags
+        columns = [jnp.moveaxis(x, 1, 0) for x in (batch.obs, batch.action, batch.reward, batch.next_obs)]
+
+        def one(l, obs, action, reward, next_obs):
+            b = batch.replace(obs=obs, action=action, reward=reward, next_obs=next_obs)
+            return ddpg.update(l, b, hyper, c, spec.action_size)
+
+        return each(one, learner, *columns)
 
     return make_agent(spec, c.noise, init_learner, update, policy=per_agent_policy(actor), actor_of=lambda l: l.actor,
                       export=lambda l: {"actor": l.actor, "critic": l.critic}, sample=replay.sample)

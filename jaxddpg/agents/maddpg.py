@@ -12,7 +12,8 @@ import jax.numpy as jnp
 
 from jaxddpg import replay
 from jaxddpg.agents import ddpg
-from jaxddpg.agents.base import Agent, Spec, apply, ascend_actor, make_agent, per_agent_policy, q_stats, regress_critic, soft_update, td_target
+from jaxddpg.agents.base import (Agent, Spec, apply, ascend_actor, each, make_agent, per_agent_policy, q_stats, regress_critic,
+                                 soft_update, td_target)
 from jaxddpg.config import Config
 
 
@@ -45,7 +46,7 @@ def make(c: Config, spec: Spec) -> Agent:
                                critic_opt=critic_opt)
             return new, q_stats(c_loss, a_loss, q)
 
-        return jax.vmap(one)(jnp.arange(n), learner)
+        return each(one, jnp.arange(n), learner)
 
     return make_agent(spec, c.noise, init_learner, update, policy=policy, actor_of=lambda l: l.actor,
                       export=lambda l: {"actor": l.actor, "critic": l.critic}, sample=replay.sample)

@@ -10,7 +10,7 @@ from flax import struct
 
 from jaxddpg import replay
 from jaxddpg.agents import ddpg
-from jaxddpg.agents.base import Agent, Spec, apply, ascend_actor, make_agent, q_stats, regress_critic, soft_update, td_target
+from jaxddpg.agents.base import Agent, Spec, apply, ascend_actor, each, make_agent, q_stats, regress_critic, soft_update, td_target
 from jaxddpg.config import Config
 
 
@@ -39,10 +39,10 @@ def make(c: Config, spec: Spec) -> Agent:
         smooth = jnp.clip(hyper.target_noise * jax.random.normal(key, next_action.shape), -hyper.target_noise_clip,
                           hyper.target_noise_clip)
         next_action = jnp.clip(next_action + smooth, -1.0, 1.0)
-        next_q = jax.vmap(lambda v: apply(critic, v, batch.next_obs, next_action)[0])(l.critic_target).min(0)
+        next_q = each(lambda v: apply(critic, v, batch.next_obs, next_action)[0], l.critic_target).min(0)
         y = jax.lax.stop_gradient(td_target(batch.reward, batch.terminated, next_q, hyper.gamma))
         regress = lambda v, opt: regress_critic(critic, v, opt, (batch.obs, batch.action), y, hyper)
-        c_vars, critic_opt, c_loss, q = jax.vmap(regress)(l.critic, l.critic_opt)
+        c_vars, critic_opt, c_loss, q = each(regress, l.critic, l.critic_opt)
 
         def actor_and_targets(_):
             first = jax.tree.map(lambda x: x[0], c_vars)
