@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.registry import Task
+from envs.registry import ENVS, Task
 
-TENNIS = Task()
+TENNIS = ENVS["tennis"].task
 
 
 def episodes(done: np.ndarray, score: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -98,11 +98,16 @@ class _Progress:
     steps_done: int
 
 
+def _joined(logs: list) -> StepLog:
+    """Chunk logs (runs, steps, ...) joined along steps."""
+    return jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *logs)
+
+
 def _log_arrays(logs: list) -> dict[str, np.ndarray]:
     """Chunk logs joined along steps, as flat name -> array (metrics as ``metrics/<name>``)."""
     if not logs:
         return {}
-    log = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *logs)
+    log = _joined(logs)
     out = {k: getattr(log, k) for k in StepLog._fields if k != "metrics"}
     return out | {f"metrics/{k}": v for k, v in log.metrics.items()}
 
@@ -197,7 +202,7 @@ def run(
         p.program.chunk(min(config.chunk_steps, config.total_steps - state.steps_done), p.shapes)
     compile_seconds = time.perf_counter() - start  # placing and compiling (init runs in a blink)
     state = _chunk_loop(config, p, state, stop_when_solved, progress, checkpoint, checkpoint_every, on_chunk)
-    log = _log_from_arrays(_log_arrays(state.logs)) if state.logs else None
+    log = _joined(state.logs) if state.logs else None
     carry = state.carry
     return RunResult(
         carry=jax.tree.map(lambda x: x[: p.runs], carry) if p.padded > p.runs else carry,  # slicing copies the buffers
