@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 from benchmarks.common import count, RESULTS, table, write  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
 from jaxddpg import AGENTS, Config  # noqa: E402
-from jaxddpg.episodes import moving_average, summarise  # noqa: E402
+from jaxddpg.episodes import moving_average  # noqa: E402
 from jaxddpg.report import plot_average_bands  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
@@ -32,8 +32,7 @@ def train(config: Config, seeds: int) -> tuple[list[dict], list[np.ndarray]]:
     result = run(config, np.stack([jax.random.PRNGKey(s) for s in range(seeds)]), progress=True, stop_when_solved=False)
     rows, curves = [], []
     for i in range(seeds):
-        log = jax.tree.map(lambda x: x[i], result.log)
-        s, scores, _ = summarise(log, task, result.env_steps, result.wall_seconds, result.compile_seconds, result.seconds_at)
+        s, scores, _ = result.summary_of(i, task)
         rows.append({"seed": i, **s})
         curves.append(moving_average(scores))
     return rows, curves

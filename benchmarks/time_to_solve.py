@@ -24,7 +24,7 @@ from benchmarks.common import count, RESULTS, table, write  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
 from jaxddpg import AGENTS, Config  # noqa: E402
 from jaxddpg.artifacts import config_dict  # noqa: E402
-from jaxddpg.episodes import moving_average, summarise  # noqa: E402
+from jaxddpg.episodes import moving_average  # noqa: E402
 from jaxddpg.report import censored_quantiles, plot_run_averages  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
@@ -37,8 +37,7 @@ def measure(config: Config, seeds: int, group: int, max_episodes: int) -> tuple[
         ids = list(range(start, min(start + group, seeds)))
         result = run(config, np.stack([jax.random.PRNGKey(s) for s in ids]), progress=True)
         for i, seed in enumerate(ids):
-            log = jax.tree.map(lambda x: x[i], result.log)
-            s, scores, _ = summarise(log, task, result.env_steps, result.wall_seconds, result.compile_seconds, result.seconds_at)
+            s, scores, _ = result.summary_of(i, task)
             if s["solved_episode"] is not None and s["solved_episode"] > max_episodes:
                 s["solved_episode"] = s["seconds_to_solve"] = None
             records.append({"seed": seed, **s, "group_env_steps": result.env_steps})

@@ -189,9 +189,24 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
         log = StepLog(done=done > 0, score=score, length=nxt.info["final_steps"], avg100=avg, updated=learning & ok, metrics=metrics)
         return new, log
 
-    def run(carry: Carry, hyper, length: int) -> tuple[Carry, StepLog]:
+    def run(carry: Carry, hyper, length: int, end=None, stop_when_solved=None) -> tuple[Carry, StepLog]:
+        """``length`` env steps from ``carry``. With ``end`` (int32, an env step) or
+        ``stop_when_solved`` (bool), both traced, the run stops stepping at step ``end`` or
+        after the step in which it solved: the steps left skip it (a ``lax.cond``: they cost
+        next to nothing), leave the carry unchanged and log zeros. So one compiled chunk
+        serves every budget and the log of a stopped run ends exactly where it stopped."""
         hyper = c.hyper() if hyper is None else hyper
-        return jax.lax.scan(lambda cr, _: env_step(cr, hyper), carry, None, length=length)
+        if end is None and stop_when_solved is None:
+            return jax.lax.scan(lambda cr, _: env_step(cr, hyper), carry, None, length=length)
+        end = jnp.int32(jnp.iinfo(jnp.int32).max) if end is None else end
+        stop = jnp.bool_(False) if stop_when_solved is None else stop_when_solved
+        blank = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(env_step, carry, hyper)[1])
+
+        def guarded(cr: Carry, _):
+            active = (cr.step < end) & ~(stop & (cr.solved_episode >= 0))
+            return jax.lax.cond(active, lambda x: env_step(x, hyper), lambda x: (x, blank), cr)
+
+        return jax.lax.scan(guarded, carry, None, length=length)
 
     return Chunks(init=init, run=run)
 

@@ -24,13 +24,16 @@ from jaxddpg import checkpoint as ckpt
 
 from jaxddpg.config import Config
 from jaxddpg.devices import default_vmap_width, runs_sharding
+from jaxddpg.episodes import summarise
 from jaxddpg.loop import Carry, StepLog, make_chunks, replay_bytes
 
 
 @dataclass
 class RunResult:
     """carry: the final state (leading runs axis, on the devices); log: StepLog of numpy arrays
-    (runs, steps, ...); solved_episode, diverged_step: (runs,) numpy, -1 where not.
+    (runs, env_steps, ...), where a run that stopped early (solved, with stop_when_solved)
+    logs zeros after its last step; run_steps: (runs,) the env steps each run ran (its log is
+    ``log_of(i)``); solved_episode, diverged_step: (runs,) numpy, -1 where not.
     compile_seconds: building the initial state (compiling it, mostly) and compiling the chunk;
     near 0 when this process already compiled the same config and layout."""
 
@@ -41,6 +44,7 @@ class RunResult:
     compile_seconds: float
     solved_episode: np.ndarray
     diverged_step: np.ndarray
+    run_steps: np.ndarray
     resumed_from: int = 0
 
     def seconds_at(self, step: int) -> float:
@@ -48,6 +52,14 @@ class RunResult:
         training time pro rata (after a resume, of the steps this call ran)."""
         ran = max(self.env_steps - self.resumed_from, 1)
         return self.compile_seconds + (self.wall_seconds - self.compile_seconds) * max(step - self.resumed_from, 0) / ran
+
+    def log_of(self, i: int) -> StepLog:
+        """Run ``i``'s log (steps, ...), up to the last step it ran."""
+        return jax.tree.map(lambda x: x[i, : self.run_steps[i]], self.log)
+
+    def summary_of(self, i: int, task) -> tuple[dict, np.ndarray, np.ndarray]:
+        """Run ``i``'s ``episodes.summarise``: its summary, episode scores and lengths."""
+        return summarise(self.log_of(i), task, int(self.run_steps[i]), self.wall_seconds, self.compile_seconds, self.seconds_at)
 
 
 def to_host(x) -> np.ndarray:
@@ -118,11 +130,13 @@ def _log_from_arrays(arrays: dict[str, np.ndarray]) -> StepLog:
 
 
 class _Placement(NamedTuple):
-    """A run set laid out on the devices: its compiled program, keys and hyperparameters."""
+    """A run set laid out on the devices: its compiled program, keys, hyperparameters and
+    limits (each run's last env step, and whether it stops once solved)."""
 
     program: "_Program"
     keys: jax.Array
     hyper: object
+    limits: tuple
     shapes: object
     runs: int
     padded: int
@@ -130,22 +144,23 @@ class _Placement(NamedTuple):
     to_devices: Callable
 
 
-def _place(config: Config, keys: np.ndarray, hyper, vmap_width) -> _Placement:
+def _place(config: Config, keys: np.ndarray, hyper, vmap_width, stop_when_solved: bool) -> _Placement:
     runs = keys.shape[0]
     hyper = config.hyper() if hyper is None else hyper
     hyper = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x, np.float32), (runs,)), hyper)
+    limits = (np.full((runs,), config.total_steps, np.int32), np.full((runs,), stop_when_solved))
     sharding, padded = runs_sharding(runs)
 
     def to_devices(x: np.ndarray) -> jax.Array:
         x = np.concatenate([x, np.repeat(x[-1:], padded - runs, axis=0)]) if padded > runs else x
         return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
 
-    keys_d, hyper_d = jax.tree.map(to_devices, (keys, hyper))
+    keys_d, hyper_d, limits_d = jax.tree.map(to_devices, (keys, hyper, limits))
     width = default_vmap_width() if vmap_width == "auto" else vmap_width
     program = _Program.get(config, sharding, width)
     carry_shapes = jax.eval_shape(program.init, keys_d)
-    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), (carry_shapes, hyper_d))
-    return _Placement(program, keys_d, hyper_d, shapes, runs, padded, fingerprint(config, keys, hyper), to_devices)
+    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), (carry_shapes, hyper_d, *limits_d))
+    return _Placement(program, keys_d, hyper_d, limits_d, shapes, runs, padded, fingerprint(config, keys, hyper), to_devices)
 
 
 def _start_or_resume(p: _Placement, checkpoint: Path | None, resume: bool) -> _Progress:
@@ -179,8 +194,9 @@ def run(
     """Trains ``len(keys)`` independent runs (vmapped, sharded over devices), chunk by chunk.
 
     hyper: None (the config's values for every run) or ``config.hyper()``'s record with a
-    leading runs axis. Stops after the chunk in which every run has solved, unless
-    ``stop_when_solved`` is False.
+    leading runs axis. With ``stop_when_solved`` each run stops after the env step in which
+    it solved (its log ends there: ``RunResult.log_of``), and the set stops once all have.
+    Every chunk has ``min(chunk_steps, total_steps)`` steps, so one program is compiled.
     checkpoint: a file to save the full state to every ``checkpoint_every`` chunks (and on
     Ctrl-C); with ``resume`` an existing one is loaded first, and the run continues bit for
     bit as if it had never stopped.
@@ -195,11 +211,11 @@ def run(
     keys = np.asarray(keys)
     check_memory(config, keys.shape[0])
     start = time.perf_counter()
-    p = _place(config, keys, hyper, vmap_width)
+    p = _place(config, keys, hyper, vmap_width, stop_when_solved)
     state = _start_or_resume(p, checkpoint, resume)
     resumed_from = state.steps_done
-    if state.steps_done < config.total_steps:  # the first chunk's program; a shorter last one compiles when reached
-        p.program.chunk(min(config.chunk_steps, config.total_steps - state.steps_done), p.shapes)
+    if state.steps_done < config.total_steps:
+        p.program.chunk(_chunk_length(config), p.shapes)
     compile_seconds = time.perf_counter() - start  # placing and compiling (init runs in a blink)
     state = _chunk_loop(config, p, state, stop_when_solved, progress, checkpoint, checkpoint_every, on_chunk)
     log = _joined(state.logs) if state.logs else None
@@ -212,6 +228,7 @@ def run(
         compile_seconds=compile_seconds,
         solved_episode=to_host(carry.solved_episode)[: p.runs],
         diverged_step=to_host(carry.diverged_step)[: p.runs],
+        run_steps=to_host(carry.step)[: p.runs],
         resumed_from=resumed_from,
     )
 
@@ -220,23 +237,26 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                 checkpoint: Path | None, checkpoint_every: int, on_chunk) -> _Progress:
     """Runs chunks until the budget is spent (or every run solved): progress bar, checkpoints,
     and a last checkpoint on Ctrl-C."""
-    runs = p.runs
+    runs, length = p.runs, _chunk_length(config)
     bar = tqdm(total=config.total_steps, initial=state.steps_done, unit="step", disable=not progress, dynamic_ncols=True)
     chunk_start, chunks_run = time.perf_counter(), 0
+    run_steps = to_host(state.carry.step)[:runs]
     try:
         while state.steps_done < config.total_steps and not (stop_when_solved and _all_solved(state.carry, runs)):
-            length = min(config.chunk_steps, config.total_steps - state.steps_done)
-            carry, log = p.program.chunk(length, p.shapes)(state.carry, p.hyper)
-            log = jax.tree.map(lambda x: to_host(x)[:runs], log)
-            state = _Progress(carry, state.logs + [log], state.steps_done + length)
+            ran = min(length, config.total_steps - state.steps_done)  # a last, shorter chunk skips its tail
+            carry, log = p.program.chunk(length, p.shapes)(state.carry, p.hyper, *p.limits)
+            log = jax.tree.map(lambda x: to_host(x)[:runs, :ran], log)
+            state = _Progress(carry, state.logs + [log], state.steps_done + ran)
             chunks_run += 1
             now = time.perf_counter()
-            bar.update(length)
+            stepped, run_steps = to_host(carry.step)[:runs] - run_steps, to_host(carry.step)[:runs]
+            episodes, recent = to_host(carry.episodes)[:runs], to_host(carry.recent)[:runs]
+            bar.update(ran)
             bar.set_postfix(
-                episodes=int(to_host(carry.episodes)[:runs].min()),
-                avg100=f"{float(np.median(log.avg100[:, -1])):.3f}",
+                episodes=int(episodes.min()),
+                avg100=f"{float(np.median(recent.sum(-1) / np.clip(episodes, 1, recent.shape[-1]))):.3f}",
                 solved=f"{int((to_host(carry.solved_episode)[:runs] >= 0).sum())}/{runs}",
-                steps_s=f"{length * runs / (now - chunk_start):,.0f}",
+                steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
             )
             chunk_start = now
             if checkpoint is not None and chunks_run % checkpoint_every == 0:
@@ -277,9 +297,10 @@ class _Program:
         return cls._cache[key]
 
     def chunk(self, length: int, shapes):
+        """``(carry, hyper, end, stop) -> (carry, log)`` over ``length`` env steps, compiled."""
         key = (length, jax.tree.structure(shapes), tuple(x.shape for x in jax.tree.leaves(shapes)))
         if key not in self._compiled:
-            fn = jax.jit(self._per_device(lambda c, h: self._chunks.run(c, h, length)), donate_argnums=0)
+            fn = jax.jit(self._per_device(lambda c, h, e, s: self._chunks.run(c, h, length, e, s)), donate_argnums=0)
             self._compiled[key] = fn.lower(*shapes).compile()
         return self._compiled[key]
 
@@ -289,6 +310,10 @@ def _over_runs(fn, width: int | None):
     if width is None:
         return jax.vmap(fn)
     return lambda *args: jax.lax.map(lambda a: fn(*a), args, batch_size=width if width > 1 else None)
+
+
+def _chunk_length(config: Config) -> int:
+    return min(config.chunk_steps, config.total_steps)
 
 
 def _all_solved(carry: Carry, runs: int) -> bool:

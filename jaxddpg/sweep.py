@@ -30,7 +30,6 @@ from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import WRITEUP_HYPERPARAMETERS, Config, check_count
 from jaxddpg.devices import use_cpu_cores
 from envs.registry import ENVS
-from jaxddpg.episodes import summarise
 from jaxddpg.grid import Group, expand, parse_grid
 from jaxddpg.runner import check_memory, run
 
@@ -74,8 +73,8 @@ class Args:
     out: Path | None = None
     """Output folder (default runs/sweep-<preset or grid>-<time>). Re-running into it resumes."""
     stop_when_solved: bool = False
-    """Stop a group once all its runs solved (default: every run uses its full budget, so the
-    post-solve stability is measured)."""
+    """Stop each run right after the env step in which it solved, and a group once all have
+    (default: every run uses its full budget, so the post-solve stability is measured)."""
     checkpoint_every: int = 1
     """Save the running group's full state every this many chunks."""
     force: bool = False
@@ -145,9 +144,8 @@ def _run_group(g: Group, spec: dict, out: Path, args: Args) -> dict:
     diverged = result.diverged_step
     for i in range(len(keys)):
         setting = g.settings[i // seeds]
-        log = jax.tree.map(lambda x: x[i], result.log)
         # seconds_to_solve: the group's wall-clock when this run solved (its runs share the machine)
-        summary, s, _ = summarise(log, task, result.env_steps, result.wall_seconds, result.compile_seconds, result.seconds_at)
+        summary, s, _ = result.summary_of(i, task)
         rows.append({**rows_format(g.static | setting), "seed": i % seeds, **summary,
                      "diverged_step": int(diverged[i]) if diverged[i] >= 0 else None})
         scores.append(s.astype(np.float32))

@@ -21,7 +21,6 @@ from jaxddpg import artifacts, report
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import Config, check_count
 from jaxddpg.devices import use_cpu_cores
-from jaxddpg.episodes import summarise
 from jaxddpg.loop import build, replay_bytes
 from jaxddpg.runner import run
 
@@ -43,7 +42,7 @@ class Args:
     checkpoint_every: int = 1
     """Save the full training state every this many chunks (of --chunk-steps env steps)."""
     full_budget: bool = False
-    """Keep training to --total-steps after solving (default: stop at the chunk that solves)."""
+    """Keep training to --total-steps after solving (default: stop right after the env step that solves)."""
     force: bool = False
     """Allow writing into an --out folder that already holds files."""
     progress: bool = True
@@ -98,8 +97,7 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(2)
     except KeyboardInterrupt:
         raise SystemExit(130)
-    log = jax.tree.map(lambda x: x[0], result.log)
-    run_summary, scores, lengths = summarise(log, task, result.env_steps, result.wall_seconds, result.compile_seconds, result.seconds_at)
+    run_summary, scores, lengths = result.summary_of(0, task)
     diverged = int(result.diverged_step[0])
     summary = {"seed": seed, "algorithm": c.algorithm, "env": c.env, **run_summary, "replay_bytes": replay_bytes(c),
                "resumed_from_step": result.resumed_from, "diverged_step": diverged if diverged >= 0 else None,

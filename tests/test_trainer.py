@@ -180,3 +180,34 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
     assert (out / "match.gif").read_bytes()[:6] == b"GIF89a"
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert evaluation["episodes"] == 4 and evaluation["algorithm"] == algorithm
+
+
+def test_a_run_stops_right_after_the_step_that_solves_and_one_program_serves_every_budget(monkeypatch):
+    """A solved run skips the rest of its chunk; its log ends exactly where it solved and
+    equals, up to there, the run that kept going. A budget that is not a multiple of
+    chunk_steps runs its last chunk on the same compiled program."""
+    import dataclasses
+
+    from envs import registry
+    from jaxddpg import runner
+
+    easy = dataclasses.replace(registry.ENVS["tennis"], task=registry.Task("max", 3, 0.0))  # solved at episode 3
+    monkeypatch.setitem(registry.ENVS, "tennis", easy)
+    monkeypatch.setattr(runner._Program, "_cache", {})
+    c = TINY.replace(total_steps=250)
+    keys = jax.random.split(jax.random.PRNGKey(3), 3)
+    full = run(c, keys, progress=False, stop_when_solved=False)
+    (program,) = runner._Program._cache.values()
+    assert len(program._compiled) == 1 and full.env_steps == 250 and full.log.done.shape[1] == 250
+    stopped = run(c, keys, progress=False, stop_when_solved=True)
+    assert len(program._compiled) == 1  # the same program, stopping or not
+    for i in range(3):
+        solved_at = solve_step(full.log.done[i], int(full.solved_episode[i]))
+        assert stopped.run_steps[i] == solved_at and solved_at % 100  # inside a chunk, not at its end
+        assert int(stopped.solved_episode[i]) == int(full.solved_episode[i]) == 3
+        chex.assert_trees_all_equal(stopped.log_of(i), jax.tree.map(lambda x: x[i, :solved_at], full.log))
+        assert not stopped.log.done[i, solved_at:].any() and not stopped.log.updated[i, solved_at:].any()
+    assert len(set(stopped.run_steps.tolist())) > 1  # the seeds solved at different steps
+    assert stopped.env_steps == 100 * -(-stopped.run_steps.max() // 100)  # the set stopped after the chunk in which all had solved
+    short = run(TINY, keys[:1], progress=False, stop_when_solved=False)  # 300 steps: the first 250 are the same
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[:, :250], short.log), jax.tree.map(lambda x: x[:1], full.log))
