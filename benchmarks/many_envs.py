@@ -14,9 +14,11 @@ from __future__ import annotations
 import argparse
 import statistics
 
+from jaxddpg import compile_cache
 from jaxddpg.devices import use_cpu_cores
 
 use_cpu_cores()
+compile_cache.disable()  # its compile column is the cold compile
 
 import jax  # noqa: E402
 

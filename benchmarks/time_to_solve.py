@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import argparse
 
+from jaxddpg import compile_cache
 from jaxddpg.devices import use_cpu_cores
 
 use_cpu_cores()
+compile_cache.enable()
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

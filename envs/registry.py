@@ -24,11 +24,13 @@ class Task:
 
     score: how the agents' episode returns become one episode score (Tennis: the max, the
     Udacity rule); solved: the first ``window``-episode average score >= ``target`` (None:
-    the task has no solve line)."""
+    the task has no solve line); marks: greedy (noise-free) scores whose first crossing a
+    run's summary reports, in env steps and seconds, as peers that report evaluation scores do."""
 
     score: str = "max"
     window: int = 100
     target: float | None = 0.5
+    marks: tuple[float, ...] = ()
 
     def __post_init__(self):
         if self.score not in SCORES:
@@ -65,7 +67,7 @@ class EnvEntry:
 
 
 ENVS = {
-    "tennis": EnvEntry(_tennis, 2, Task("max", 100, 0.5), "Unity ML-Agents v0.4 Tennis (the Udacity build)"),
+    "tennis": EnvEntry(_tennis, 2, Task("max", 100, 0.5, (0.5, 2.0)), "Unity ML-Agents v0.4 Tennis (the Udacity build)"),
     "mpe-spread": EnvEntry(_mpe_spread, 3, Task("mean", 100, None), "JaxMARL MPE simple_spread, continuous actions"),
 }
 

@@ -99,7 +99,10 @@ class Config:
     ball_velocity_bug: bool = True
     """tennis: use the Udacity build's observation, whose entries 6-7 repeat the racket's velocity."""
     chunk_steps: int = 5_000
-    """Env steps per compiled chunk: progress, early stop and checkpoints happen between chunks."""
+    """Env steps per compiled chunk: progress, checkpoints and the greedy evaluation happen between chunks."""
+    eval_episodes: int = 16
+    """Noise-free episodes played (vmapped, each from a fresh reset) after every chunk; their
+    mean score is the run's greedy score (0: none)."""
 
     def __post_init__(self):
         validate(self)
@@ -156,7 +159,7 @@ def validate(c: Config) -> None:
     """Raises ValueError naming the first bad field."""
     ints = {
         "total_steps": 1, "num_envs": 1, "batch_size": 1, "buffer_size": 1, "learning_starts": 0,
-        "updates_per_step": 1, "update_every": 1, "chunk_steps": 1, "policy_delay": 1,
+        "updates_per_step": 1, "update_every": 1, "chunk_steps": 1, "policy_delay": 1, "eval_episodes": 0,
     }
     if c.max_episode_steps is not None:
         ints["max_episode_steps"] = 1

@@ -55,10 +55,27 @@ def post_solve_stability(scores: np.ndarray, task: Task = TENNIS) -> float | Non
     return float(np.mean(avg >= task.target - 1e-6)) if len(avg) else 1.0
 
 
-def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, seconds_at) -> tuple[dict, np.ndarray, np.ndarray]:
+def greedy_summary(score: np.ndarray, step: np.ndarray, task: Task, seconds_at) -> dict:
+    """The last and best greedy scores (score, step: (evaluations,)), and the env steps and
+    seconds at which each of the task's marks was first reached (None: not reached)."""
+    score, step = np.asarray(score, np.float64), np.asarray(step)
+    played = np.isfinite(score)
+    out = {"final_greedy_score": round(float(score[played][-1]), 4) if played.any() else None,
+           "max_greedy_score": round(float(score[played].max()), 4) if played.any() else None}
+    for mark in task.marks:
+        hit = np.nonzero(played & (score >= mark))[0]
+        at = int(step[hit[0]]) if len(hit) else None
+        out[f"env_steps_to_greedy_{mark:g}"] = at
+        out[f"seconds_to_greedy_{mark:g}"] = None if at is None else round(float(seconds_at(at)), 2)
+    return out
+
+
+def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, seconds_at,
+              greedy: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[dict, np.ndarray, np.ndarray]:
     """One run's summary (what results.json and a sweep's summary.csv hold), its episode
     scores and lengths. ``log``: one run's StepLog (steps, ...); ``seconds_at(step)``: the
-    wall-clock from the start to env step ``step`` (``RunResult.seconds_at``)."""
+    wall-clock from the start to env step ``step`` (``RunResult.seconds_at``); greedy: the
+    run's (scores, steps) of its greedy evaluations (``greedy_summary``)."""
     scores, lengths = episodes(log.done, log.score, log.length)
     avg = moving_average(scores, task.window) if len(scores) else np.zeros(0)
     solved = solved_episode(scores, task)
@@ -79,4 +96,6 @@ def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, se
         "final_critic_loss": last("critic_loss"),
         "final_q_mean": last("q_mean"),
     }
+    if greedy is not None:
+        summary |= greedy_summary(*greedy, task, seconds_at)
     return summary, scores, lengths

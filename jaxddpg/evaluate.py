@@ -12,11 +12,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import tyro
 
 from envs.render import render_frames, write_gif
+from jaxddpg import compile_cache, greedy
 from jaxddpg.artifacts import atomic_write, load_networks, load_run
 from jaxddpg.config import check_count
 from jaxddpg.loop import build
@@ -34,24 +34,19 @@ class Args:
     """Seed of the serves."""
     gif: Path | None = None
     """Where to write the GIF of the first episode (default: RUN/match.gif)."""
+    compile_cache: bool = True
+    """Keep compiled programs in a disk cache (``$JAXDDPG_CACHE_DIR``, default
+    ~/.cache/jaxddpg/xla), so running the same config again skips compiling."""
 
 
 def play(config, actor_vars, key: jax.Array, episodes: int):
     """Deterministic-policy episodes: scores (episodes,), lengths, and episode 0's states."""
     env, task, _, agent = build(config)
-    steps = env.max_steps
-
-    def episode(k):
-        def body(s, _):
-            nxt = env.step(s, agent.policy(actor_vars, s.obs))
-            nxt = jax.tree.map(lambda n, o: jnp.where(s.done > 0, o, n), nxt, s)  # hold the end
-            return nxt, nxt.pipeline_state
-
-        final, traj = jax.lax.scan(body, env.reset(k), None, length=steps)
-        return task.episode_score(final.info["returns"]), final.info["steps"], traj
-
-    scores, lengths, traj = jax.jit(jax.vmap(episode))(jax.random.split(key, episodes))
-    first = jax.tree.map(lambda x: np.asarray(x[0, : int(lengths[0])]), traj)
+    policy = lambda obs: agent.policy(actor_vars, obs)
+    keys = jax.random.split(key, episodes)
+    scores, lengths = jax.jit(lambda k: greedy.play(env, task, policy, k))(keys)
+    traj = jax.jit(lambda k: greedy.trajectory(env, policy, k))(keys[0])
+    first = jax.tree.map(lambda x: np.asarray(x[: int(lengths[0])]), traj)
     return np.asarray(scores), np.asarray(lengths), first
 
 
@@ -65,6 +60,7 @@ def load_policy(run_dir: Path):
 
 def main(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
+    compile_cache.use(args.compile_cache)
     try:
         check_count("--episodes", args.episodes, 1)
         check_count("--seed", args.seed, 0)

@@ -21,9 +21,12 @@ from flax import struct
 from envs import make_vec_env
 from envs.registry import ENVS, Task
 from envs.registry import make as make_env
-from jaxddpg import replay
+from jaxddpg import greedy, replay
 from jaxddpg.agents import AGENTS, Agent, Spec
 from jaxddpg.config import Config
+
+
+EVAL_STREAM = 0x5EED  # folded into a run's key for its greedy episodes
 
 
 @struct.dataclass
@@ -69,8 +72,12 @@ class StepLog(NamedTuple):
 
 
 class Chunks(NamedTuple):
+    """init(key, hyper=None) -> carry; run(carry, hyper, length, end=None, stop_when_solved=None)
+    -> (carry, log); evaluate(carry) -> the mean score of ``eval_episodes`` noise-free episodes."""
+
     init: Callable
     run: Callable
+    evaluate: Callable
 
 
 def record_episodes(recent, episodes, solved, done, score, task: Task):
@@ -208,7 +215,14 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
 
         return jax.lax.scan(guarded, carry, None, length=length)
 
-    return Chunks(init=init, run=run)
+    def evaluate(carry: Carry) -> jax.Array:
+        if c.eval_episodes == 0:
+            return jnp.float32(jnp.nan)
+        actor = agent.export(carry.agent)["actor"]
+        keys = jax.random.split(jax.random.fold_in(carry.key, EVAL_STREAM), c.eval_episodes)  # the training stream is untouched
+        return jnp.mean(greedy.play(env, task, lambda obs: agent.policy(actor, obs), keys)[0])
+
+    return Chunks(init=init, run=run, evaluate=evaluate)
 
 
 def make_train(c: Config, agent: Agent | None = None, env=None, task: Task | None = None) -> Callable:

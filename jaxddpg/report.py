@@ -43,6 +43,7 @@ def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
             "median_episodes": eps["median"], "q25_episodes": eps["q25"], "q75_episodes": eps["q75"],
             "median_seconds": secs["median"],
             "median_final_avg100": _median([r["final_avg100"] for r in runs]),
+            "median_final_greedy": _median([r.get("final_greedy_score") for r in runs]),
             "median_post_solve_stability": float(np.median(stab)) if stab else None,
             "diverged": sum(r["diverged_step"] is not None for r in runs),
         })
@@ -56,7 +57,7 @@ def _median(values) -> float | None:
 
 def write_csv(path: Path, rows: list[dict]) -> None:
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))  # rows of several envs differ
     w.writeheader()
     for r in rows:
         w.writerow({k: ("" if v is None else v) for k, v in r.items()})

@@ -33,7 +33,9 @@ class RunResult:
     """carry: the final state (leading runs axis, on the devices); log: StepLog of numpy arrays
     (runs, env_steps, ...), where a run that stopped early (solved, with stop_when_solved)
     logs zeros after its last step; run_steps: (runs,) the env steps each run ran (its log is
-    ``log_of(i)``); solved_episode, diverged_step: (runs,) numpy, -1 where not.
+    ``log_of(i)``); solved_episode, diverged_step: (runs,) numpy, -1 where not;
+    greedy_score, greedy_step: (runs, chunks) the mean score of the noise-free episodes played
+    after each chunk (``Config.eval_episodes``; NaN when 0) and each run's env step then.
     compile_seconds: building the initial state (compiling it, mostly) and compiling the chunk;
     near 0 when this process already compiled the same config and layout."""
 
@@ -45,6 +47,8 @@ class RunResult:
     solved_episode: np.ndarray
     diverged_step: np.ndarray
     run_steps: np.ndarray
+    greedy_score: np.ndarray
+    greedy_step: np.ndarray
     resumed_from: int = 0
 
     def seconds_at(self, step: int) -> float:
@@ -59,7 +63,8 @@ class RunResult:
 
     def summary_of(self, i: int, task) -> tuple[dict, np.ndarray, np.ndarray]:
         """Run ``i``'s ``episodes.summarise``: its summary, episode scores and lengths."""
-        return summarise(self.log_of(i), task, int(self.run_steps[i]), self.wall_seconds, self.compile_seconds, self.seconds_at)
+        return summarise(self.log_of(i), task, int(self.run_steps[i]), self.wall_seconds, self.compile_seconds, self.seconds_at,
+                         (self.greedy_score[i], self.greedy_step[i]))
 
 
 def to_host(x) -> np.ndarray:
@@ -103,10 +108,12 @@ def fingerprint(config: Config, keys, hyper) -> str:
 @dataclass
 class _Progress:
     """Where a run set stands between chunks: its state on the devices, the host logs of the
-    chunks run so far, and the env steps done."""
+    chunks run so far, their greedy evaluations ((score, step), each (runs,)), and the env
+    steps done."""
 
     carry: Carry
     logs: list
+    evals: list
     steps_done: int
 
 
@@ -115,18 +122,28 @@ def _joined(logs: list) -> StepLog:
     return jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *logs)
 
 
-def _log_arrays(logs: list) -> dict[str, np.ndarray]:
-    """Chunk logs joined along steps, as flat name -> array (metrics as ``metrics/<name>``)."""
+def _evals(evals: list, runs: int) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy scores and steps, each (runs, chunks)."""
+    if not evals:
+        return np.zeros((runs, 0), np.float32), np.zeros((runs, 0), np.int32)
+    return tuple(np.stack(x, axis=1) for x in zip(*evals))
+
+
+def _log_arrays(logs: list, evals: list) -> dict[str, np.ndarray]:
+    """Chunk logs joined along steps, and the greedy evaluations, as flat name -> array
+    (metrics as ``metrics/<name>``, evaluations as ``greedy/score``, ``greedy/step``)."""
     if not logs:
         return {}
     log = _joined(logs)
     out = {k: getattr(log, k) for k in StepLog._fields if k != "metrics"}
-    return out | {f"metrics/{k}": v for k, v in log.metrics.items()}
+    score, step = _evals(evals, log.done.shape[0])
+    return out | {f"metrics/{k}": v for k, v in log.metrics.items()} | {"greedy/score": score, "greedy/step": step}
 
 
-def _log_from_arrays(arrays: dict[str, np.ndarray]) -> StepLog:
+def _log_from_arrays(arrays: dict[str, np.ndarray]) -> tuple[StepLog, list]:
     metrics = {k.removeprefix("metrics/"): v for k, v in arrays.items() if k.startswith("metrics/")}
-    return StepLog(**{k: arrays[k] for k in StepLog._fields if k != "metrics"}, metrics=metrics)
+    evals = list(zip(arrays["greedy/score"].T, arrays["greedy/step"].T))
+    return StepLog(**{k: arrays[k] for k in StepLog._fields if k != "metrics"}, metrics=metrics), evals
 
 
 class _Placement(NamedTuple):
@@ -167,16 +184,18 @@ def _start_or_resume(p: _Placement, checkpoint: Path | None, resume: bool) -> _P
     """A fresh initial state, or the checkpoint's (checked against this run set's fingerprint)."""
     carry = jax.block_until_ready(p.program.init(p.keys))
     if checkpoint is None or not resume or not Path(checkpoint).exists():
-        return _Progress(carry, [], 0)
+        return _Progress(carry, [], [], 0)
     saved, saved_logs, header = ckpt.load(checkpoint, carry, {"fingerprint": p.fingerprint})
     steps = header["steps_done"]
-    return _Progress(jax.tree.map(p.to_devices, saved), [_log_from_arrays(saved_logs)] if steps else [], steps)
+    log, evals = _log_from_arrays(saved_logs) if steps else (None, [])
+    return _Progress(jax.tree.map(p.to_devices, saved), [log] if steps else [], evals, steps)
 
 
 def _save(p: _Placement, progress: _Progress, checkpoint: Path) -> None:
     host = jax.tree.map(lambda x: to_host(x)[: p.runs], progress.carry)
     if jax.process_index() == 0:
-        ckpt.save(checkpoint, host, _log_arrays(progress.logs), {"fingerprint": p.fingerprint, "steps_done": progress.steps_done})
+        ckpt.save(checkpoint, host, _log_arrays(progress.logs, progress.evals),
+                  {"fingerprint": p.fingerprint, "steps_done": progress.steps_done})
 
 
 def run(
@@ -219,6 +238,7 @@ def run(
     compile_seconds = time.perf_counter() - start  # placing and compiling (init runs in a blink)
     state = _chunk_loop(config, p, state, stop_when_solved, progress, checkpoint, checkpoint_every, on_chunk)
     log = _joined(state.logs) if state.logs else None
+    greedy_score, greedy_step = _evals(state.evals, p.runs)
     carry = state.carry
     return RunResult(
         carry=jax.tree.map(lambda x: x[: p.runs], carry) if p.padded > p.runs else carry,  # slicing copies the buffers
@@ -229,6 +249,8 @@ def run(
         solved_episode=to_host(carry.solved_episode)[: p.runs],
         diverged_step=to_host(carry.diverged_step)[: p.runs],
         run_steps=to_host(carry.step)[: p.runs],
+        greedy_score=greedy_score,
+        greedy_step=greedy_step,
         resumed_from=resumed_from,
     )
 
@@ -244,9 +266,10 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
     try:
         while state.steps_done < config.total_steps and not (stop_when_solved and _all_solved(state.carry, runs)):
             ran = min(length, config.total_steps - state.steps_done)  # a last, shorter chunk skips its tail
-            carry, log = p.program.chunk(length, p.shapes)(state.carry, p.hyper, *p.limits)
+            carry, log, score = p.program.chunk(length, p.shapes)(state.carry, p.hyper, *p.limits)
             log = jax.tree.map(lambda x: to_host(x)[:runs, :ran], log)
-            state = _Progress(carry, state.logs + [log], state.steps_done + ran)
+            evaluation = (to_host(score)[:runs], to_host(carry.step)[:runs])
+            state = _Progress(carry, state.logs + [log], state.evals + [evaluation], state.steps_done + ran)
             chunks_run += 1
             now = time.perf_counter()
             stepped, run_steps = to_host(carry.step)[:runs] - run_steps, to_host(carry.step)[:runs]
@@ -255,6 +278,7 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
             bar.set_postfix(
                 episodes=int(episodes.min()),
                 avg100=f"{float(np.median(recent.sum(-1) / np.clip(episodes, 1, recent.shape[-1]))):.3f}",
+                greedy=f"{float(np.median(evaluation[0])):.2f}",
                 solved=f"{int((to_host(carry.solved_episode)[:runs] >= 0).sum())}/{runs}",
                 steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
             )
@@ -297,10 +321,15 @@ class _Program:
         return cls._cache[key]
 
     def chunk(self, length: int, shapes):
-        """``(carry, hyper, end, stop) -> (carry, log)`` over ``length`` env steps, compiled."""
+        """``(carry, hyper, end, stop) -> (carry, log, greedy score)`` over ``length`` env
+        steps, then the greedy evaluation of the carry it ends with, compiled."""
         key = (length, jax.tree.structure(shapes), tuple(x.shape for x in jax.tree.leaves(shapes)))
         if key not in self._compiled:
-            fn = jax.jit(self._per_device(lambda c, h, e, s: self._chunks.run(c, h, length, e, s)), donate_argnums=0)
+            def chunk(carry, hyper, end, stop):
+                carry, log = self._chunks.run(carry, hyper, length, end, stop)
+                return carry, log, self._chunks.evaluate(carry)
+
+            fn = jax.jit(self._per_device(chunk), donate_argnums=0)
             self._compiled[key] = fn.lower(*shapes).compile()
         return self._compiled[key]
 

@@ -25,7 +25,7 @@ import numpy as np
 import tyro
 from jax.experimental import multihost_utils
 
-from jaxddpg import artifacts, report
+from jaxddpg import artifacts, compile_cache, report
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import WRITEUP_HYPERPARAMETERS, Config, check_count
 from jaxddpg.devices import use_cpu_cores
@@ -80,6 +80,9 @@ class Args:
     force: bool = False
     """Start afresh in an --out folder that holds another sweep's files."""
     progress: bool = True
+    compile_cache: bool = True
+    """Keep compiled programs in a disk cache (``$JAXDDPG_CACHE_DIR``, default
+    ~/.cache/jaxddpg/xla), so running the same config again skips compiling."""
     coordinator: str | None = None
     """host:port of process 0, to run one sweep over several hosts (jax.distributed)."""
     num_processes: int = 1
@@ -267,6 +270,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
+    compile_cache.use(args.compile_cache)
     if args.coordinator:
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     else:

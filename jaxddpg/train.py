@@ -17,7 +17,7 @@ import jax
 import tyro
 
 from envs.registry import ENVS
-from jaxddpg import artifacts, report
+from jaxddpg import artifacts, compile_cache, report
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import Config, check_count
 from jaxddpg.devices import use_cpu_cores
@@ -47,6 +47,9 @@ class Args:
     """Allow writing into an --out folder that already holds files."""
     progress: bool = True
     """Show a progress bar."""
+    compile_cache: bool = True
+    """Keep compiled programs in a disk cache (``$JAXDDPG_CACHE_DIR``, default
+    ~/.cache/jaxddpg/xla), so running the same config again skips compiling."""
 
 
 def _start(args: Args) -> tuple[Config, int, Path]:
@@ -80,6 +83,7 @@ def main(argv: list[str] | None = None) -> dict:
     except ValueError as e:  # Config validation: name the bad field, no traceback
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
+    compile_cache.use(args.compile_cache)
     try:
         c, seed, out = _start(args)
     except (FileExistsError, FileNotFoundError, ValueError) as e:
@@ -115,6 +119,8 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"warning: the run diverged (NaN/Inf) at env step {diverged}; its learner was frozen there", file=sys.stderr)
 
     verdict = f"solved in {solved} episodes" if solved else f"not solved (max avg100 {summary['max_avg100']})"
+    if summary.get("final_greedy_score") is not None:
+        verdict += f", greedy score {summary['final_greedy_score']:.2f} over {c.eval_episodes} noise-free episodes"
     print(f"{verdict}; {summary['episodes']} episodes, {summary['env_steps']:,} env steps in "
           f"{summary['wall_seconds']:.1f} s (compile {summary['compile_seconds']:.1f} s); wrote {out}")
     return summary

@@ -211,3 +211,48 @@ def test_a_run_stops_right_after_the_step_that_solves_and_one_program_serves_eve
     assert stopped.env_steps == 100 * -(-stopped.run_steps.max() // 100)  # the set stopped after the chunk in which all had solved
     short = run(TINY, keys[:1], progress=False, stop_when_solved=False)  # 300 steps: the first 250 are the same
     chex.assert_trees_all_equal(jax.tree.map(lambda x: x[:, :250], short.log), jax.tree.map(lambda x: x[:1], full.log))
+
+
+def test_greedy_episodes_end_at_done_and_hold_their_final_state():
+    from envs.registry import ENVS
+    from envs.tennis import Tennis
+    from jaxddpg import greedy
+
+    env, task = Tennis(max_steps=60), ENVS["tennis"].task
+    keys = jax.random.split(jax.random.PRNGKey(2), 5)
+    policy = lambda obs: jnp.tanh(obs[..., :2] * 3.0)  # deterministic, not constant
+    scores, lengths = jax.jit(lambda k: greedy.play(env, task, policy, k))(keys)
+    for i in range(5):  # the same episode stepped by hand
+        s, t = env.reset(keys[i]), 0
+        while not s.done:
+            s, t = env.step(s, policy(s.obs[None])[0]), t + 1
+        assert int(lengths[i]) == t <= 60
+        assert float(scores[i]) == pytest.approx(float(task.episode_score(s.info["returns"])))
+    traj = greedy.trajectory(env, policy, keys[0])
+    np.testing.assert_allclose(traj.ball_pos[int(lengths[0]) - 1], traj.ball_pos[-1])  # held after the end
+
+
+def test_the_greedy_evaluation_plays_the_final_actor_and_leaves_training_unchanged():
+    from jaxddpg import greedy
+    from jaxddpg.loop import EVAL_STREAM, build
+    from jaxddpg.episodes import greedy_summary
+    from envs.registry import Task
+
+    c = TINY.replace(eval_episodes=4)
+    keys = jax.random.split(jax.random.PRNGKey(5), 2)
+    evaluated = run(c, keys, progress=False, stop_when_solved=False)
+    plain = run(c.replace(eval_episodes=0), keys, progress=False, stop_when_solved=False)
+    chex.assert_trees_all_equal(evaluated.log, plain.log)
+    chex.assert_trees_all_equal(evaluated.carry, plain.carry)
+    assert evaluated.greedy_score.shape == (2, 3) and np.isnan(plain.greedy_score).all()
+    np.testing.assert_array_equal(evaluated.greedy_step, [[100, 200, 300]] * 2)
+    env, task, _, agent = build(c)
+    for i in range(2):
+        state = jax.tree.map(lambda x: x[i], evaluated.carry)
+        actor = agent.export(state.agent)["actor"]
+        k = jax.random.split(jax.random.fold_in(state.key, EVAL_STREAM), 4)
+        scores, _ = greedy.play(env, task, lambda obs: agent.policy(actor, obs), k)
+        assert float(scores.mean()) == pytest.approx(float(evaluated.greedy_score[i, -1]), rel=1e-5, abs=1e-7)
+    marks = greedy_summary(np.array([0.1, np.nan, 0.6, 2.5]), np.array([10, 20, 30, 40]), Task(marks=(0.5, 2.0)), lambda s: s / 10)
+    assert marks == {"final_greedy_score": 2.5, "max_greedy_score": 2.5, "env_steps_to_greedy_0.5": 30,
+                     "seconds_to_greedy_0.5": 3.0, "env_steps_to_greedy_2": 40, "seconds_to_greedy_2": 4.0}
