@@ -33,6 +33,24 @@ def use_cpu_cores(count: int | None = None) -> bool:
     return True
 
 
+def unroll_threefry_on_cpu() -> bool:
+    """Lowers JAX's threefry hash on CPU unrolled, as on GPU and TPU (the same bits).
+
+    On CPU, JAX lowers it as a rolled 5-iteration loop, and XLA:CPU runs each iteration's
+    ops one by one: every random draw of a training step (the replay indices, the noise,
+    the key splits) then costs tens of microseconds, about 10% of a DDPG step. The unrolled
+    form is one fused kernel. This uses a JAX internal; where it is missing (another JAX
+    version), nothing changes but the speed. Returns whether it applied."""
+    try:
+        from jax._src.interpreters import mlir
+        from jax._src.random import threefry2x32 as threefry
+
+        mlir.register_lowering(threefry.threefry2x32_p, threefry._threefry2x32_lowering_rule, platform="cpu")
+    except (ImportError, AttributeError):
+        return False
+    return True
+
+
 def runs_sharding(runs: int) -> tuple[NamedSharding, int]:
     """A sharding of a leading runs axis over the devices, and the padded number of runs.
 

@@ -37,8 +37,8 @@ class Carry:
     auto-reset env batch (num_envs); recent: (window,) the last episode scores (ring);
     episodes, step, solved_episode (-1 until solved: the 1-based index of the last episode of
     the first window averaging >= the task's target); diverged_step (-1, or the env step
-    whose update first gave a NaN or Inf: the agent is then frozen at its last finite state,
-    so the run cannot spread NaNs)."""
+    whose update first gave a NaN or Inf metric, loss or gradient: the agent is then frozen
+    at its last finite state, so the run cannot spread NaNs)."""
 
     agent: Any
     replay: replay.Replay
@@ -156,7 +156,7 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             return agent.update(s, agent.sample(buf, k, c.batch_size), jax.random.fold_in(k, 1), hyper)
 
         new, metrics = jax.lax.scan(one, agent_state, jax.random.split(key, c.updates_per_step))
-        ok = _finite((new, metrics))
+        ok = _finite(metrics)  # the learners' losses read NaN when a gradient is not finite
         keep = lambda n, o: jnp.where(ok, n, o)
         return jax.tree.map(keep, new, agent_state), jax.tree.map(lambda m: keep(m[-1], 0.0), metrics), ok
 

@@ -1,13 +1,15 @@
 """Actor and critic MLPs (flax.linen).
 
-Both take an optional normalisation after the first hidden layer. Batch norm keeps its
+Both take an optional normalisation after the first hidden layer. Inside, activations are
+feature-major, (features, batch), for the speed of the weight gradients (``Dense``); inputs
+and outputs are batch-major as usual. Batch norm keeps its
 running statistics in a ``batch_stats`` collection that the training carry holds next to the
 parameters, so the scan stays pure: updates run in training mode and return new statistics;
 acting and targets use the running averages.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import flax.linen as nn
 import jax
@@ -24,6 +26,25 @@ def _small_uniform(key, shape, dtype=jnp.float32):
     return jax.random.uniform(key, shape, dtype, -3e-3, 3e-3)
 
 
+class Dense(nn.Module):
+    """A dense layer on feature-major activations: x (in, B) -> kernel x + bias, (out, B).
+
+    kernel is (out, in), as in ``torch.nn.Linear``. Laid out this way every product of the
+    forward and backward pass is one XLA:CPU runs at full speed; the batch-major layer's
+    weight gradient contracts over the batch as the major axis of both operands, which ran
+    2-7x slower (benchmarks/results/train_throughput.json)."""
+
+    features: int
+    kernel_init: Callable = _fan_in_uniform
+
+    @nn.compact
+    def __call__(self, x):
+        init = lambda key, shape: self.kernel_init(key, shape[::-1]).T  # the (in, out) init, transposed
+        kernel = self.param("kernel", init, (self.features, x.shape[0]))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        return kernel @ x + bias[:, None]
+
+
 class _Trunk(nn.Module):
     hidden: Sequence[int]
     norm: str
@@ -31,13 +52,19 @@ class _Trunk(nn.Module):
     @nn.compact
     def __call__(self, x, train: bool):
         for i, width in enumerate(self.hidden):
-            x = nn.Dense(width, kernel_init=_fan_in_uniform)(x)
+            x = Dense(width)(x)
             if i == 0 and self.norm == "layer":
-                x = nn.LayerNorm()(x)
+                x = nn.LayerNorm(reduction_axes=0, feature_axes=0)(x)
             elif i == 0 and self.norm == "batch":
-                x = nn.BatchNorm(use_running_average=not train, momentum=0.9)(x)
+                x = nn.BatchNorm(use_running_average=not train, momentum=0.9, axis=0)(x)
             x = nn.relu(x)
         return x
+
+
+def _feature_major(x):
+    """(..., F) -> (F, prod(...)), and the function that undoes it for an output."""
+    lead = x.shape[:-1]
+    return x.reshape(-1, x.shape[-1]).T, lambda y: y.T.reshape(*lead, y.shape[0])
 
 
 class Actor(nn.Module):
@@ -49,8 +76,9 @@ class Actor(nn.Module):
 
     @nn.compact
     def __call__(self, obs, train: bool = False):
-        x = _Trunk(self.hidden, self.norm)(obs, train)
-        return jnp.tanh(nn.Dense(self.action_size, kernel_init=_small_uniform)(x))
+        x, back = _feature_major(obs)
+        x = _Trunk(self.hidden, self.norm)(x, train)
+        return back(jnp.tanh(Dense(self.action_size, kernel_init=_small_uniform)(x)))
 
 
 class Critic(nn.Module):
@@ -61,5 +89,6 @@ class Critic(nn.Module):
 
     @nn.compact
     def __call__(self, obs, action, train: bool = False):
-        x = _Trunk(self.hidden, self.norm)(jnp.concatenate([obs, action], -1), train)
-        return nn.Dense(1, kernel_init=_small_uniform)(x)[..., 0]
+        x, back = _feature_major(jnp.concatenate([obs, action], -1))
+        x = _Trunk(self.hidden, self.norm)(x, train)
+        return back(Dense(1, kernel_init=_small_uniform)(x))[..., 0]

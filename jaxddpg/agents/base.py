@@ -32,7 +32,8 @@ class Agent(NamedTuple):
     act(state, obs (E, N, O), first (E,), key, hyper, explore: bool) -> (action (E, N, A) in
       [-1, 1], state), where ``first`` marks observations that start an episode;
     update(state, batch, key, hyper) -> (state, metrics: dict of arrays), on a batch drawn by
-    sample(replay, key, batch_size);
+    sample(replay, key, batch_size); a metric must read NaN or Inf when the update was not
+    finite (the loop then keeps the state from before it and flags the run as diverged);
     export(state) -> {"actor": variables, "critic": variables}, what a run saves;
     policy(actor variables, obs (..., N, O)) -> action (..., N, A), deterministic, for playing
       a saved run.
@@ -103,10 +104,17 @@ def adam_step(params, opt_state, grads, lr):
 
 def clip_and_decay(grads, params, hyper):
     """The critic's gradient: clipped to global norm ``grad_clip`` (0: off), plus L2 weight
-    decay added as torch Adam's ``weight_decay`` does."""
+    decay added as torch Adam's ``weight_decay`` does. Returns (gradient, its norm before)."""
     norm = optax.tree.norm(grads)
     shrink = jnp.where((hyper.grad_clip > 0) & (norm > hyper.grad_clip), hyper.grad_clip / norm, 1.0)
-    return jax.tree.map(lambda g, p: g * shrink + hyper.weight_decay * p, grads, params)
+    return jax.tree.map(lambda g, p: g * shrink + hyper.weight_decay * p, grads, params), norm
+
+
+def _flag_nonfinite(loss, grad_norm):
+    """The loss, or NaN where the gradient is not finite: the loop checks only the metrics
+    for divergence (cheaper than every parameter), and finite parameters and gradients
+    give finite Adam and soft updates."""
+    return jnp.where(jnp.isfinite(grad_norm), loss, jnp.nan)
 
 
 def regress_critic(critic, variables: dict, opt_state, inputs: tuple, y, hyper):
@@ -119,9 +127,9 @@ def regress_critic(critic, variables: dict, opt_state, inputs: tuple, y, hyper):
         return jnp.mean((q - y) ** 2), (q, new_vars)
 
     (value, (q, new_vars)), grads = jax.value_and_grad(loss, has_aux=True)(variables["params"])
-    grads = clip_and_decay(grads, new_vars["params"], hyper)
+    grads, norm = clip_and_decay(grads, new_vars["params"], hyper)
     params, opt_state = adam_step(new_vars["params"], opt_state, grads, hyper.lr_critic)
-    return {**new_vars, "params": params}, opt_state, value, q
+    return {**new_vars, "params": params}, opt_state, _flag_nonfinite(value, norm), q
 
 
 def ascend_actor(actor, variables: dict, opt_state, obs, q_of_action, hyper):
@@ -135,7 +143,7 @@ def ascend_actor(actor, variables: dict, opt_state, obs, q_of_action, hyper):
 
     (value, new_vars), grads = jax.value_and_grad(loss, has_aux=True)(variables["params"])
     params, opt_state = adam_step(new_vars["params"], opt_state, grads, hyper.lr_actor)
-    return {**new_vars, "params": params}, opt_state, value
+    return {**new_vars, "params": params}, opt_state, _flag_nonfinite(value, optax.tree.norm(grads))
 
 
 def q_stats(critic_loss, actor_loss, q) -> dict:
