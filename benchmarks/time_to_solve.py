@@ -8,10 +8,23 @@ solved. Unsolved runs count as +inf in the median and quartiles. Writes
 benchmarks/results/time_to_solve.json and time_to_solve.png.
 
     python -m benchmarks.time_to_solve [--seeds 8] [--total-steps 100000] [--algorithm ddpg]
+    python -m benchmarks.time_to_solve --wall --seeds 16 [--presets default fast]
+
+``--wall`` instead times ``python -m jaxddpg.train`` processes, from each process's start
+(interpreter, imports and compile included) to its solve, with a cold and a warm compile
+cache (``wall_clock``); it writes benchmarks/results/time_to_solve_wall.json.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
 
 from jaxddpg import compile_cache
 from jaxddpg.devices import use_cpu_cores
@@ -56,6 +69,68 @@ def measure(config: Config, seeds: int, group: int, max_episodes: int) -> tuple[
     return records, curves, summary
 
 
+def _train(seed: int, preset: str | None, cache: Path, out: Path, core: int | None, total_steps: int) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "jaxddpg.train", "--seed", str(seed), "--total-steps", str(total_steps), "--no-progress",
+           "--out", str(out)] + (["--preset", preset] if preset else [])
+    if core is not None and shutil.which("taskset"):
+        cmd = ["taskset", "-c", str(core)] + cmd
+    env = os.environ | {"JAXDDPG_CACHE_DIR": str(cache)}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def wall_clock(preset: str | None, seeds: int, warm: bool, total_steps: int, workdir: Path) -> list[dict]:
+    """``python -m jaxddpg.train`` per seed as a fresh process, one per core at a time (pinned
+    with taskset where it exists): seconds from the process's start to its solve
+    (``process_seconds_to_solve``). Cold: each process gets an empty compile cache; warm:
+    they share one that an untimed run of the same config filled first."""
+    cores = os.cpu_count() or 1
+    shared = workdir / f"cache-{preset or 'default'}"
+    if warm:
+        _train(10_000, preset, shared, workdir / f"fill-{preset or 'default'}", 0, total_steps).wait()
+    records, pending = [], list(range(seeds))
+    running: dict[int, tuple] = {}
+    while pending or running:
+        for core in range(cores):
+            if core not in running and pending:
+                seed = pending.pop(0)
+                out = workdir / f"{preset or 'default'}-{'warm' if warm else 'cold'}-{seed}"
+                cache = shared if warm else workdir / f"cache-cold-{preset or 'default'}-{seed}"
+                running[core] = (seed, out, _train(seed, preset, cache, out, core if cores > 1 else None, total_steps))
+        for core, (seed, out, proc) in list(running.items()):
+            if proc.poll() is not None:
+                del running[core]
+                if proc.returncode != 0:
+                    raise RuntimeError(f"jaxddpg.train --seed {seed} failed: {proc.stderr.read()[-2000:]}")
+                r = json.loads((out / "results.json").read_text())
+                records.append({k: r.get(k) for k in ("seed", "solved_episode", "episodes", "env_steps", "compile_seconds",
+                                                      "seconds_to_solve", "process_seconds_to_solve", "final_greedy_score")})
+                print(f"  {preset or 'default'} {'warm' if warm else 'cold'} seed {seed}: {records[-1]}", flush=True)
+        time.sleep(0.05)
+    return sorted(records, key=lambda r: r["seed"])
+
+
+def wall_main(args) -> None:
+    results, rows = {}, []
+    with tempfile.TemporaryDirectory(prefix="jaxddpg-time-to-solve-") as tmp:
+        for preset in args.presets:
+            name = None if preset == "default" else preset
+            steps = args.total_steps if name is None else min(args.total_steps, 40_000)
+            for warm in (False, True):
+                records = wall_clock(name, args.seeds, warm, steps, Path(tmp))
+                secs = censored_quantiles([r["process_seconds_to_solve"] for r in records])
+                compile_s = float(np.median([r["compile_seconds"] for r in records]))
+                label = f"{preset}, {'warm' if warm else 'cold'} cache"
+                results[label] = {"runs": records, "median": secs["median"], "iqr": [secs["q25"], secs["q75"]],
+                                  "median_compile_seconds": compile_s}
+                fmt = lambda v: "-" if v is None else f"{v:.1f}"
+                rows.append([label, f"{sum(r['solved_episode'] is not None for r in records)}/{len(records)}",
+                             fmt(secs["median"]), f"{fmt(secs['q25'])}-{fmt(secs['q75'])}", f"{compile_s:.1f}"])
+                print(rows[-1], flush=True)
+    write("time_to_solve_wall", {"seeds": args.seeds, "total_steps": args.total_steps, "settings": results})
+    print(table(["setting", "solved", "median s from process start to solve", "IQR", "median compile s"], rows))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=8)
@@ -63,7 +138,12 @@ def main() -> None:
     parser.add_argument("--total-steps", type=count, default=100_000)
     parser.add_argument("--max-episodes", type=count, default=2000, help="a solve later than this counts as a failure")
     parser.add_argument("--algorithm", choices=list(AGENTS), default="ddpg")
+    parser.add_argument("--wall", action="store_true", help="time python -m jaxddpg.train processes from their start, "
+                        "cold and warm compile cache, for --presets (writes time_to_solve_wall.json)")
+    parser.add_argument("--presets", nargs="+", choices=["default", "fast"], default=["default", "fast"])
     args = parser.parse_args()
+    if args.wall:
+        return wall_main(args)
     config = Config(algorithm=args.algorithm, total_steps=args.total_steps)
     records, curves, summary = measure(config, args.seeds, args.group or jax.device_count(), args.max_episodes)
     name = "time_to_solve" if args.algorithm == "ddpg" else f"time_to_solve_{args.algorithm}"

@@ -1,11 +1,16 @@
-"""Training env steps/s with one batch-512 update per env step: 1 seed and N seeds together.
+"""Training env steps/s with one batch-512 update per env step: 1 seed and N seeds together,
+achieved GFLOP/s, and a conventional JAX DDPG timed beside it.
 
 Each setting trains N seeds of the default config (warm-up 0, so every step updates) for
 --steps env steps as one sharded program, the layout ``jaxddpg.runner`` uses: one XLA device
 per core, the seeds split across them. The median of --repeats is reported, compile excluded.
+GFLOP/s: the FLOPs of one update from XLA's cost analysis of the compiled update, times the
+updates per second. In the same run, ``benchmarks.conventional`` (a CleanRL-style loop:
+jitted update called from Python, numpy replay, no batch norm) trains one seed, and jaxddpg
+trains one seed without batch norm too, so the ratio compares the same work.
 Writes benchmarks/results/train_throughput.json.
 
-    python -m benchmarks.train_throughput [--steps 1000] [--repeats 3]
+    python -m benchmarks.train_throughput [--steps 1000] [--repeats 3] [--seeds 1 2 4 8 16 32]
 """
 from __future__ import annotations
 
@@ -20,11 +25,35 @@ compile_cache.enable()
 
 import jax  # noqa: E402
 
+from benchmarks import conventional  # noqa: E402
 from benchmarks.common import count, table, write  # noqa: E402
-from jaxddpg import Config  # noqa: E402
+from jaxddpg import Config, replay  # noqa: E402
+from jaxddpg.loop import build  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
 SEEDS = (1, 2, 4, 8, 16, 32)
+
+
+def update_flops(c: Config) -> float:
+    """FLOPs of one update of ``c``'s agent, from XLA's cost analysis of it compiled alone."""
+    parts = build(c)
+    key = jax.random.PRNGKey(0)
+    state = jax.eval_shape(parts.agent.init, key)
+    buf = jax.eval_shape(lambda: replay.init(c.buffer_size // parts.spec.num_agents, parts.spec.num_agents,
+                                             parts.spec.obs_size, parts.spec.action_size))
+    batch = jax.eval_shape(lambda b, k: parts.agent.sample(b, k, c.batch_size), buf, key)
+    compiled = jax.jit(parts.agent.update).lower(state, batch, key, c.hyper()).compile()
+    analysis = compiled.cost_analysis()
+    return float((analysis[0] if isinstance(analysis, list) else analysis)["flops"])
+
+
+def seeds_per_second(config: Config, n: int, repeats: int) -> tuple[float, list[float]]:
+    keys = jax.random.split(jax.random.PRNGKey(0), n)
+    times = []
+    for _ in range(repeats):
+        r = run(config, keys, progress=False, stop_when_solved=False)
+        times.append(r.wall_seconds - r.compile_seconds)
+    return n * config.total_steps / statistics.median(times), times
 
 
 def main() -> None:
@@ -32,27 +61,32 @@ def main() -> None:
     parser.add_argument("--steps", type=count, default=1000)
     parser.add_argument("--repeats", type=count, default=3)
     parser.add_argument("--seeds", type=count, nargs="+", default=list(SEEDS))
+    parser.add_argument("--baseline-steps", type=count, default=2000)
     args = parser.parse_args()
 
-    config = Config(total_steps=args.steps, chunk_steps=args.steps, learning_starts=0, buffer_size=100_000)
+    config = Config(total_steps=args.steps, chunk_steps=args.steps, learning_starts=0, buffer_size=100_000, eval_episodes=0)
+    flops = update_flops(config)
     rows, results = [], []
     for n in args.seeds:
-        keys = jax.random.split(jax.random.PRNGKey(0), n)
-        times = []
-        for _ in range(args.repeats):
-            r = run(config, keys, progress=False, stop_when_solved=False)
-            times.append(r.wall_seconds - r.compile_seconds)
-        seconds = statistics.median(times)
-        total = n * args.steps / seconds
-        results.append({"seeds": n, "steps_per_seed": args.steps, "seconds": times,
-                        "aggregate_steps_per_s": total, "per_seed_steps_per_s": total / n})
-        rows.append([n, total, total / n])
+        total, times = seeds_per_second(config, n, args.repeats)
+        gflops = total * config.updates_per_step * flops / 1e9
+        results.append({"seeds": n, "steps_per_seed": args.steps, "seconds": times, "aggregate_steps_per_s": total,
+                        "per_seed_steps_per_s": total / n, "gflop_per_s": gflops})
+        rows.append([n, total, total / n, f"{gflops:.1f}"])
         print(rows[-1], flush=True)
+    plain = config.replace(norm="none")
+    ours, _ = seeds_per_second(plain, 1, args.repeats)
+    base = statistics.median(conventional.steps_per_second(plain, args.baseline_steps) for _ in range(args.repeats))
+    baseline = {"conventional_steps_per_s": base, "jaxddpg_no_norm_steps_per_s": ours, "ratio": ours / base,
+                "jaxddpg_default_steps_per_s": results[0]["per_seed_steps_per_s"] if args.seeds[0] == 1 else None}
     path = write("train_throughput", {"config": {"batch_size": config.batch_size, "hidden": list(config.hidden),
                                                  "norm": config.norm, "updates_per_step": config.updates_per_step,
                                                  "devices": jax.device_count()},
-                                      "repeats": args.repeats, "settings": results})
-    print(table(["seeds", "env steps/s, all seeds", "env steps/s per seed"], rows))
+                                      "update_mflop": flops / 1e6, "repeats": args.repeats, "settings": results,
+                                      "baseline": baseline})
+    print(table(["seeds", "env steps/s, all seeds", "env steps/s per seed", "GFLOP/s, all seeds"], rows))
+    print(f"one update: {flops / 1e6:.1f} MFLOP (XLA cost analysis)")
+    print(f"one seed without batch norm: jaxddpg {ours:,.0f} env steps/s, conventional loop {base:,.0f}: {ours / base:.2f}x")
     print(f"wrote {path}")
 
 

@@ -84,6 +84,7 @@ def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, se
     last = lambda name: float(np.mean(np.asarray(log.metrics[name])[updated][-1])) if updated.any() else None
     summary = {
         "solved_episode": solved,
+        "solve_step": step,
         "episodes": int(len(scores)),
         "final_avg100": round(float(avg[-1]), 4) if len(avg) else None,
         "max_avg100": round(float(avg.max()), 4) if len(avg) else None,

@@ -27,7 +27,7 @@ from jax.experimental import multihost_utils
 
 from jaxddpg import artifacts, compile_cache, report
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import WRITEUP_HYPERPARAMETERS, Config, check_count
+from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count
 from jaxddpg.devices import use_cpu_cores
 from envs.registry import ENVS
 from jaxddpg.grid import Group, expand, parse_grid
@@ -38,13 +38,15 @@ SPEC = "sweep.json"
 
 @dataclass(frozen=True)
 class Preset:
-    """A named sweep: config changes from the defaults, a grid, seeds and a budget."""
+    """A named sweep: config changes from the defaults, a grid, seeds and a budget, and
+    whether its runs stop once solved (as if --stop-when-solved were given)."""
 
     about: str
     seeds: int
     total_steps: int
     base: dict = field(default_factory=dict)
     grid: tuple[str, ...] = ()
+    stop_when_solved: bool = False
 
 
 PRESETS = {
@@ -53,6 +55,8 @@ PRESETS = {
                               base=WRITEUP_HYPERPARAMETERS),
     "writeup-figure1": Preset("episodes and time to solve against hidden width (the write-up's Figure 1, with error bars)",
                               4, 100_000, grid=("hidden=16x16,32x32,64x64,128x128,256x256",)),
+    "fast": Preset("the fast preset (jaxddpg.config.FAST: many envs per seed) on 8 seeds, each stopping once solved",
+                   8, 40_000, base=FAST, stop_when_solved=True),
     "algorithms": Preset("every algorithm on 8 seeds with one budget (docs/results.md, the comparison)", 8, 100_000,
                          grid=("algorithm=ddpg,ddpg-independent,maddpg,td3",)),
 }
@@ -62,7 +66,7 @@ PRESETS = {
 class Args:
     """Sweep a grid of settings (algorithms, envs, hyperparameters) x seeds."""
 
-    preset: Literal["quick", "writeup-figure2", "writeup-figure1", "algorithms"] | None = None
+    preset: Literal["quick", "fast", "writeup-figure2", "writeup-figure1", "algorithms"] | None = None
     """A named sweep (its grid, seeds and budget; --grid, --seeds and --total-steps override)."""
     grid: tyro.conf.UseAppendAction[tuple[str, ...]] = ()
     """key=v1,v2,... over any config field (repeatable); hidden widths as 64x64."""
@@ -113,7 +117,7 @@ def _spec(args: Args) -> dict:
     grid = parse_grid(list(by_key.values()), base)
     seeds = args.seeds if args.seeds is not None else (preset.seeds if preset else 4)
     return {"preset": args.preset, "base": artifacts.config_dict(base), "grid": {k: [list(v) if isinstance(v, tuple) else v for v in vs] for k, vs in grid.items()},
-            "seeds": seeds, "stop_when_solved": args.stop_when_solved}
+            "seeds": seeds, "stop_when_solved": args.stop_when_solved or bool(preset and preset.stop_when_solved)}
 
 
 def _groups(spec: dict) -> list[Group]:

@@ -8,9 +8,11 @@ Ctrl-C); ``--resume DIR`` continues a stopped run bit for bit.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass
+from typing import Literal
 from pathlib import Path
 
 import jax
@@ -19,7 +21,7 @@ import tyro
 from envs.registry import ENVS
 from jaxddpg import artifacts, compile_cache, report
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import Config, check_count
+from jaxddpg.config import PRESETS, Config, check_count
 from jaxddpg.devices import use_cpu_cores
 from jaxddpg.loop import build, replay_bytes
 from jaxddpg.runner import run
@@ -33,6 +35,9 @@ class Args:
     """Train an algorithm (default: shared DDPG) on a multi-agent env (default: Tennis)."""
 
     config: Config = Config()
+    preset: Literal["fast"] | None = None
+    """Start from a named config (jaxddpg.config.PRESETS; fast: many envs per seed, the
+    shortest wall-clock to solve); other flags override its values."""
     seed: int = 0
     """Random seed of the run (network init, serves, noise, replay sampling)."""
     out: Path | None = None
@@ -59,7 +64,8 @@ def _start(args: Args) -> tuple[Config, int, Path]:
     if args.resume is None:
         out = args.out or Path("runs") / f"train-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
         out = artifacts.prepare_out(out, args.force)
-        artifacts.atomic_write(out / RUN, json.dumps({"seed": args.seed, "config": artifacts.config_dict(args.config)}, indent=2))
+        artifacts.atomic_write(out / RUN, json.dumps({"seed": args.seed, "preset": args.preset,
+                                                      "config": artifacts.config_dict(args.config)}, indent=2))
         return args.config, args.seed, out
     out = Path(args.resume)
     if not (out / RUN).is_file():
@@ -76,10 +82,37 @@ def _start(args: Args) -> tuple[Config, int, Path]:
     return config, seed, out
 
 
+def _process_age() -> float | None:
+    """Seconds since this process started (Linux /proc; None elsewhere): the interpreter,
+    the imports and JAX's start count towards a run's wall-clock to solve."""
+    try:
+        start_ticks = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _preset_in(argv: list[str]) -> str | None:
+    """The --preset named on the command line, read before the other flags so theirs win."""
+    for i, arg in enumerate(argv):
+        name = arg.partition("=")[2] if arg.startswith("--preset=") else (argv[i + 1] if arg == "--preset" and i + 1 < len(argv) else None)
+        if name is not None:
+            return name if name in PRESETS else None  # tyro reports an unknown one
+    return None
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    """The command line as Args: a --preset's values, then every other flag over them."""
+    preset = _preset_in(sys.argv[1:] if argv is None else argv)
+    default = Args(config=Config(**PRESETS[preset]), preset=preset) if preset else Args()
+    return tyro.cli(Args, args=argv, default=default, config=(tyro.conf.OmitArgPrefixes,))
+
+
 def main(argv: list[str] | None = None) -> dict:
     use_cpu_cores()
     try:
-        args = tyro.cli(Args, args=argv, config=(tyro.conf.OmitArgPrefixes,))
+        args = parse_args(argv)
     except ValueError as e:  # Config validation: name the bad field, no traceback
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
@@ -93,6 +126,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"jaxddpg.train: {c.algorithm} on {c.env}, seed {seed}, {c.total_steps:,} env steps max, {c.num_envs} env(s), "
           f"replay {replay_bytes(c) / 2**20:,.0f} MiB, on {jax.devices()[0].platform} -> {out}")
     checkpoint = out / CHECKPOINT
+    age = _process_age()
     try:
         result = run(c, jax.random.PRNGKey(seed)[None], stop_when_solved=not args.full_budget, progress=args.progress,
                      checkpoint=checkpoint, checkpoint_every=args.checkpoint_every, resume=args.resume is not None)
@@ -103,9 +137,11 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(130)
     run_summary, scores, lengths = result.summary_of(0, task)
     diverged = int(result.diverged_step[0])
-    summary = {"seed": seed, "algorithm": c.algorithm, "env": c.env, **run_summary, "replay_bytes": replay_bytes(c),
+    summary = {"seed": seed, "algorithm": c.algorithm, "env": c.env, "preset": args.preset, **run_summary, "replay_bytes": replay_bytes(c),
                "resumed_from_step": result.resumed_from, "diverged_step": diverged if diverged >= 0 else None,
                "config": artifacts.config_dict(c)}
+    if age is not None and summary["seconds_to_solve"] is not None and not result.resumed_from:
+        summary["process_seconds_to_solve"] = round(age + summary["seconds_to_solve"], 2)  # from the process's start
     artifacts.write_scores_csv(out / "scores.csv", scores, lengths)
     solved = summary["solved_episode"]
     title = f"jaxddpg {c.algorithm} on {c.env}, seed {seed}: " + (f"solved at episode {solved}" if solved else "not solved")

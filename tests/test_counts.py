@@ -100,3 +100,14 @@ def test_sweep_refuses_a_bad_count_in_a_grid(tmp_path, capsys):
 @pytest.mark.parametrize("flag, value", EVALUATE_BAD)
 def test_evaluate_refuses_each_bad_count(flag, value, tmp_path, capsys):
     _refused(evaluate.main, ["--run", str(tmp_path), flag, value], capsys, f"{flag}={value}")
+
+
+def test_a_preset_sets_the_config_and_flags_beside_it_win():
+    from jaxddpg.config import FAST
+
+    args = train.parse_args(["--preset", "fast", "--num-envs", "4"])
+    assert args.preset == "fast" and args.config.num_envs == 4
+    assert args.config == Config(**FAST).replace(num_envs=4)
+    assert train.parse_args([]).config == Config() and train.parse_args(["--preset=fast"]).config == Config(**FAST)
+    with pytest.raises(SystemExit):
+        train.parse_args(["--preset", "turbo"])
