@@ -86,6 +86,11 @@ def load_networks(run_dir: Path, name: str, template):
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found: --run must be a folder written by python -m jaxddpg.train")
     try:
-        return serialization.from_bytes(template, path.read_bytes())
+        loaded = serialization.from_bytes(template, path.read_bytes())
     except Exception as e:  # msgpack raises several types for corrupt or mismatched files
         raise ValueError(f"{path} does not hold the {name} of this run's config: {e}") from e
+    shape = lambda tree: jax.tree.map(lambda x: tuple(np.shape(x)), tree)
+    if shape(loaded) != shape(template):  # from_bytes keeps whatever shapes the file has
+        raise ValueError(f"{path}: its arrays' shapes differ from this run's config (networks saved before "
+                         "jaxddpg's layers became feature-major, with kernels (in, out), do not load)")
+    return loaded

@@ -256,3 +256,23 @@ def test_the_greedy_evaluation_plays_the_final_actor_and_leaves_training_unchang
     marks = greedy_summary(np.array([0.1, np.nan, 0.6, 2.5]), np.array([10, 20, 30, 40]), Task(marks=(0.5, 2.0)), lambda s: s / 10)
     assert marks == {"final_greedy_score": 2.5, "max_greedy_score": 2.5, "env_steps_to_greedy_0.5": 30,
                      "seconds_to_greedy_0.5": 3.0, "env_steps_to_greedy_2": 40, "seconds_to_greedy_2": 4.0}
+
+
+def test_saved_networks_of_other_shapes_are_refused_by_name(tmp_path):
+    from flax import serialization
+
+    from jaxddpg.artifacts import load_networks, save_networks
+    from jaxddpg.loop import build
+
+    agent = build(TINY).agent
+    exported = agent.export(agent.init(jax.random.PRNGKey(0)))
+    save_networks(tmp_path, exported)
+    template = exported["actor"]
+    chex.assert_trees_all_equal(load_networks(tmp_path, "actor", template), template)
+    transposed = jax.tree.map(lambda x: x.T if x.ndim == 2 else x, template)  # kernels (in, out), as saved before
+    (tmp_path / "actor.msgpack").write_bytes(serialization.to_bytes(transposed))
+    with pytest.raises(ValueError, match="actor.msgpack: its arrays' shapes differ"):
+        load_networks(tmp_path, "actor", template)
+    (tmp_path / "actor.msgpack").write_bytes(b"not msgpack")
+    with pytest.raises(ValueError, match="does not hold the actor"):
+        load_networks(tmp_path, "actor", template)
