@@ -12,6 +12,7 @@ numbers of one long scan.
 """
 from __future__ import annotations
 
+from functools import cache
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -235,7 +236,9 @@ def make_train(c: Config, agent: Agent | None = None, env=None, task: Task | Non
     return train
 
 
+@cache
 def replay_bytes(c: Config) -> int:
-    """Memory of one seed's replay buffer, from its shapes (``jax.eval_shape``, nothing allocated)."""
+    """Memory of one seed's replay buffer, from its shapes (``jax.eval_shape``, nothing
+    allocated; kept per config, as the CLIs ask for it several times before training)."""
     carry = jax.eval_shape(make_chunks(c).init, jax.random.PRNGKey(0))
     return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(carry.replay))

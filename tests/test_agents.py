@@ -18,7 +18,8 @@ from jaxddpg.episodes import episodes
 from jaxddpg.runner import _Program, run
 
 ALGORITHMS = list(AGENTS)
-TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none")
+TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none",
+              eval_episodes=0)  # the greedy evaluation has its own tests (test_trainer.py)
 SPEC = Spec(num_agents=2, obs_size=24, action_size=2, num_envs=3)
 
 

@@ -19,7 +19,8 @@ from jaxddpg.config import Config
 from jaxddpg.loop import make_chunks, replay_bytes
 from jaxddpg.runner import check_memory, run
 
-TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none")
+TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none",
+              eval_episodes=0)  # the greedy evaluation has its own tests (test_trainer.py)
 
 
 def _init(c, runs=2):

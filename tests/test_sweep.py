@@ -105,6 +105,7 @@ SHARDED = textwrap.dedent("""
                    hidden=(16, 16), chunk_steps=150, norm="none")
         r = run(c, jax.random.split(jax.random.PRNGKey(5), 3), progress=False)
         out |= {f"{algorithm}/critic_loss": r.log.metrics["critic_loss"], f"{algorithm}/score": r.log.score,
+                f"{algorithm}/greedy": r.greedy_score,
                 f"{algorithm}/done": r.log.done, f"{algorithm}/kernel": np.asarray(build(c).agent.export(r.carry.agent)["actor"]["params"]["Dense_0"]["kernel"])}
     np.savez(sys.argv[2], **out)
 """)
@@ -125,7 +126,7 @@ def test_a_sharded_run_set_equals_the_unsharded_one(tmp_path):
         with np.load(tmp_path / f"d{devices}.npz") as z:
             results[devices] = {k: z[k] for k in z.files}
     assert results[4]["ddpg/critic_loss"].shape == (3, 300) and results[4]["maddpg/critic_loss"].shape == (3, 300, 2)
-    assert len(results[1]) == 4 * 4
+    assert len(results[1]) == 4 * 5
     for k in results[1]:
         np.testing.assert_array_equal(results[4][k], results[1][k], err_msg=k)
         if k.endswith("kernel"):

@@ -18,7 +18,8 @@ from jaxddpg.episodes import episodes, moving_average, solve_step, solved_episod
 from jaxddpg.loop import make_chunks, make_train
 from jaxddpg.runner import run
 
-TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100)
+TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100,
+              eval_episodes=0)  # the greedy evaluation tests set their own
 
 
 def _rows(k, start=0, agents=2):
