@@ -268,11 +268,12 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
             ran = min(length, config.total_steps - state.steps_done)  # a last, shorter chunk skips its tail
             carry, log, score = p.program.chunk(length, p.shapes)(state.carry, p.hyper, *p.limits)
             log = jax.tree.map(lambda x: to_host(x)[:runs, :ran], log)
-            evaluation = (to_host(score)[:runs], to_host(carry.step)[:runs])
+            steps = to_host(carry.step)[:runs]
+            evaluation = (to_host(score)[:runs], steps)
             state = _Progress(carry, state.logs + [log], state.evals + [evaluation], state.steps_done + ran)
             chunks_run += 1
             now = time.perf_counter()
-            stepped, run_steps = to_host(carry.step)[:runs] - run_steps, to_host(carry.step)[:runs]
+            stepped, run_steps = steps - run_steps, steps
             episodes, recent = to_host(carry.episodes)[:runs], to_host(carry.recent)[:runs]
             bar.update(ran)
             bar.set_postfix(
