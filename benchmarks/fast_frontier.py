@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from benchmarks.common import count, table, write  # noqa: E402
 from benchmarks.time_to_solve import measure  # noqa: E402
 from jaxddpg import Config  # noqa: E402
-from jaxddpg.report import censored_quantiles  # noqa: E402
+from jaxddpg.stats import censored_quantiles  # noqa: E402
 
 POINTS = ("1x1x1x512", "4x1x1x512", "8x1x1x512", "16x1x1x512", "16x2x1x512", "32x2x1x512", "16x1x1x256")
 

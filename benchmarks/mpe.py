@@ -22,7 +22,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks.common import count, RESULTS, table, write  # noqa: E402
-from envs.registry import ENVS  # noqa: E402
+from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg import AGENTS, Config  # noqa: E402
 from jaxddpg.episodes import moving_average  # noqa: E402
 from jaxddpg.report import plot_average_bands  # noqa: E402
@@ -30,7 +30,7 @@ from jaxddpg.runner import run  # noqa: E402
 
 
 def train(config: Config, seeds: int) -> tuple[list[dict], list[np.ndarray]]:
-    task = ENVS[config.env].task
+    task = task_of(config)
     result = run(config, np.stack([jax.random.PRNGKey(s) for s in range(seeds)]), progress=True, stop_when_solved=False)
     rows, curves = [], []
     for i in range(seeds):

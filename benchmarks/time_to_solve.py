@@ -36,17 +36,18 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks.common import count, RESULTS, table, write  # noqa: E402
-from envs.registry import ENVS  # noqa: E402
+from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg import AGENTS, Config  # noqa: E402
 from jaxddpg.artifacts import config_dict  # noqa: E402
 from jaxddpg.episodes import moving_average  # noqa: E402
-from jaxddpg.report import censored_quantiles, plot_run_averages  # noqa: E402
+from jaxddpg.report import plot_run_averages  # noqa: E402
+from jaxddpg.stats import censored_quantiles  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
 
 def measure(config: Config, seeds: int, group: int, max_episodes: int) -> tuple[list[dict], list[np.ndarray], dict]:
     """Per-run records (seeds 0..seeds-1), their moving averages, and the summary."""
-    task = ENVS[config.env].task
+    task = task_of(config)
     records, curves = [], []
     for start in range(0, seeds, group):
         ids = list(range(start, min(start + group, seeds)))

@@ -1,5 +1,5 @@
 """Training env steps/s with one batch-512 update per env step: 1 seed and N seeds together,
-achieved GFLOP/s, and a conventional JAX DDPG timed beside it.
+achieved GFLOP/s, prioritised against uniform replay, and a conventional JAX DDPG timed beside it.
 
 Each setting trains N seeds of the default config (warm-up 0, so every step updates) for
 --steps env steps as one sharded program, the layout ``jaxddpg.runner`` uses: one XLA device
@@ -7,7 +7,10 @@ per core, the seeds split across them. The median of --repeats is reported, comp
 GFLOP/s: the FLOPs of one update from XLA's cost analysis of the compiled update, times the
 updates per second. In the same run, ``benchmarks.conventional`` (a CleanRL-style loop:
 jitted update called from Python, numpy replay, no batch norm) trains one seed, and jaxddpg
-trains one seed without batch norm too, so the ratio compares the same work.
+trains one seed without batch norm too, so the ratio compares the same work. Prioritised
+replay's cost: one seed and --seeds' largest count, each with ``replay="prioritized"`` and the
+default 1e6-transition buffer (the sum tree's depth is the real one's), against uniform replay
+with the same buffer, timed in the same run.
 Writes benchmarks/results/train_throughput.json.
 
     python -m benchmarks.train_throughput [--steps 1000] [--repeats 3] [--seeds 1 2 4 8 16 32]
@@ -40,9 +43,9 @@ def update_flops(c: Config) -> float:
     key = jax.random.PRNGKey(0)
     state = jax.eval_shape(parts.agent.init, key)
     buf = jax.eval_shape(lambda: replay.init(c.buffer_size // parts.spec.num_agents, parts.spec.num_agents,
-                                             parts.spec.obs_size, parts.spec.action_size))
-    batch = jax.eval_shape(lambda b, k: parts.agent.sample(b, k, c.batch_size), buf, key)
-    compiled = jax.jit(parts.agent.update).lower(state, batch, key, c.hyper()).compile()
+                                             parts.spec.obs_size, parts.spec.action_size, parts.agent.unit))
+    batch = jax.eval_shape(lambda b, k: replay.sample(b, k, c.batch_size), buf, key)
+    compiled = jax.jit(lambda s, b, k, h: parts.agent.update(s, b, None, k, h)).lower(state, batch, key, c.hyper()).compile()
     analysis = compiled.cost_analysis()
     return float((analysis[0] if isinstance(analysis, list) else analysis)["flops"])
 
@@ -74,6 +77,15 @@ def main() -> None:
                         "per_seed_steps_per_s": total / n, "gflop_per_s": gflops})
         rows.append([n, total, total / n, f"{gflops:.1f}"])
         print(rows[-1], flush=True)
+    per_rows, per = [], []
+    for n in sorted({1, max(args.seeds)}):
+        full = config.replace(buffer_size=Config.buffer_size)
+        uniform, _ = seeds_per_second(full, n, args.repeats)
+        prioritized, _ = seeds_per_second(full.replace(replay="prioritized"), n, args.repeats)
+        per.append({"seeds": n, "uniform_steps_per_s": uniform, "prioritized_steps_per_s": prioritized,
+                    "ratio": prioritized / uniform})
+        per_rows.append([n, f"{uniform:,.0f}", f"{prioritized:,.0f}", f"{prioritized / uniform:.2f}"])
+        print(per_rows[-1], flush=True)
     plain = config.replace(norm="none")
     ours, _ = seeds_per_second(plain, 1, args.repeats)
     base = statistics.median(conventional.steps_per_second(plain, args.baseline_steps) for _ in range(args.repeats))
@@ -83,8 +95,9 @@ def main() -> None:
                                                  "norm": config.norm, "updates_per_step": config.updates_per_step,
                                                  "devices": jax.device_count()},
                                       "update_mflop": flops / 1e6, "repeats": args.repeats, "settings": results,
-                                      "baseline": baseline})
+                                      "baseline": baseline, "prioritized": per})
     print(table(["seeds", "env steps/s, all seeds", "env steps/s per seed", "GFLOP/s, all seeds"], rows))
+    print(table(["seeds", "uniform env steps/s", "prioritized env steps/s", "ratio"], per_rows))
     print(f"one update: {flops / 1e6:.1f} MFLOP (XLA cost analysis)")
     print(f"one seed without batch norm: jaxddpg {ours:,.0f} env steps/s, conventional loop {base:,.0f}: {ours / base:.2f}x")
     print(f"wrote {path}")

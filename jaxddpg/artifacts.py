@@ -56,12 +56,17 @@ def config_from_dict(d: dict) -> Config:
     return Config(**{**d, "hidden": tuple(d.get("hidden", Config.hidden))})
 
 
-def write_scores_csv(path: Path, scores: np.ndarray, lengths: np.ndarray) -> None:
+def write_scores_csv(path: Path, scores: np.ndarray, lengths: np.ndarray, returns: np.ndarray, window: int) -> None:
+    """One row per episode: its score under the run's rule and that score's ``window``-episode
+    average (what decides solving), the max and the mean over agents of their returns
+    (returns: (episodes, agents)), and its length in env steps."""
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["episode", "score", "avg100", "length"])
-    for i, (s, a, n) in enumerate(zip(scores, moving_average(scores), lengths), start=1):
-        w.writerow([i, f"{s:.4f}", f"{a:.4f}", int(n)])
+    w.writerow(["episode", "score", "avg100", "score_max", "score_mean", "length"])
+    returns = np.asarray(returns, np.float32)
+    rows = zip(scores, moving_average(scores, window), returns.max(-1), returns.mean(-1), lengths)
+    for i, (s, a, hi, mean, n) in enumerate(rows, start=1):
+        w.writerow([i, f"{s:.4f}", f"{a:.4f}", f"{hi:.4f}", f"{mean:.4f}", int(n)])
     atomic_write(path, buf.getvalue())
 
 

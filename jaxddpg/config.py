@@ -11,12 +11,14 @@ from functools import cache
 
 NORMS = ("none", "layer", "batch")
 NOISES = ("ou", "gaussian")
+REPLAYS = ("uniform", "prioritized")
 
 
-def traced(default: float, *, algorithms: tuple[str, ...] | None = None):
+def traced(default: float, *, algorithms: tuple[str, ...] | None = None, replay: str | None = None):
     """A hyperparameter that changes no array shape: a traced scalar of the compiled program, so
-    a sweep's values of it share one compile. ``algorithms``: the ones that read it (None: all)."""
-    return field(default=default, metadata={"traced": True, "algorithms": algorithms})
+    a sweep's values of it share one compile. ``algorithms``: the ones that read it (None: all);
+    ``replay``: the replay kind that reads it (None: any)."""
+    return field(default=default, metadata={"traced": True, "algorithms": algorithms, "replay": replay})
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,16 @@ class Config:
     """Minibatch per update: agent transitions for shared learners, joint env steps otherwise."""
     buffer_size: int = 1_000_000
     """Replay capacity in agent transitions; it stores buffer_size // agents joint env steps."""
+    replay: str = "uniform"
+    """Replay sampling: uniform, or prioritized (Schaul et al. 2016, proportional: a sample's
+    probability goes as (|TD error| + per_eps) ** per_alpha, its critic loss is weighted by
+    importance weights with exponent per_beta annealed to 1)."""
+    per_alpha: float = traced(0.6, replay="prioritized")
+    """prioritized: how strongly priorities shape sampling (0: uniform)."""
+    per_beta: float = traced(0.4, replay="prioritized")
+    """prioritized: the importance-weight exponent at the start, raised linearly to 1 at total_steps."""
+    per_eps: float = traced(1e-6, replay="prioritized")
+    """prioritized: added to |TD error| so no transition's priority is 0."""
     gamma: float = traced(0.99)
     """Discount factor."""
     lr_actor: float = traced(1e-3)
@@ -62,6 +74,11 @@ class Config:
     tau: float = traced(2e-2)
     """Soft target update rate, target <- tau * online + (1 - tau) * target after each update
     (the write-up: 1e-3)."""
+    tau_early: float = traced(0.0)
+    """tau used instead while the run's 100-episode average is below tau_early_below (0: off).
+    A public Tennis DDPG by the write-up's author sets tau 0.2 below 0.15, then 0.045."""
+    tau_early_below: float = traced(0.15)
+    """The 100-episode average under which tau_early applies."""
     grad_clip: float = traced(1.0)
     """Global-norm clip of the critic gradient (the write-up clipped the critic); 0 disables it."""
     hidden: tuple[int, ...] = (64, 64)
@@ -103,6 +120,10 @@ class Config:
     eval_episodes: int = 16
     """Noise-free episodes played (vmapped, each from a fresh reset) after every chunk; their
     mean score is the run's greedy score (0: none)."""
+    solve_metric: str | None = None
+    """How the agents' episode returns become the score whose 100-episode average decides
+    solving: max (the Udacity rule), mean (the write-up's printed score, stricter) or sum;
+    None: the env's own rule (Tennis: max)."""
 
     def __post_init__(self):
         validate(self)
@@ -129,6 +150,11 @@ def traced_fields(algorithm: str | None = None) -> tuple[str, ...]:
 def field_algorithms(name: str) -> tuple[str, ...] | None:
     """The algorithms a traced field applies to (None: every one, or not a traced field)."""
     return next(f.metadata.get("algorithms") for f in dataclasses.fields(Config) if f.name == name)
+
+
+def field_replay(name: str) -> str | None:
+    """The replay kind a traced field applies to (None: any, or not a traced field)."""
+    return next(f.metadata.get("replay") for f in dataclasses.fields(Config) if f.name == name)
 
 
 @cache
@@ -179,7 +205,7 @@ def validate(c: Config) -> None:
             _fail(name, v, "must be an int")
         if v < low:
             _fail(name, v, f"must be >= {low}")
-    from envs.registry import ENVS  # here, not at the top: the registries import this module
+    from envs.registry import ENVS, SCORES  # here, not at the top: the registries import this module
     from jaxddpg.agents import AGENTS
 
     if c.algorithm not in AGENTS:
@@ -197,7 +223,15 @@ def validate(c: Config) -> None:
             _fail(name, getattr(c, name), "must be > 0")
     if not 0.0 < c.tau <= 1.0:
         _fail("tau", c.tau, "must be in (0, 1]")
-    for name in ("weight_decay", "grad_clip", "ou_theta", "ou_sigma", "noise_min", "target_noise", "target_noise_clip"):
+    if not 0.0 <= c.tau_early <= 1.0:
+        _fail("tau_early", c.tau_early, "must be in [0, 1] (0: off)")
+    if c.replay not in REPLAYS:
+        _fail("replay", c.replay, f"unknown choice; expected one of {REPLAYS}")
+    if c.solve_metric is not None and c.solve_metric not in SCORES:
+        _fail("solve_metric", c.solve_metric, f"unknown choice; expected one of {SCORES} (or None: the env's rule)")
+    if not 0.0 <= c.per_beta <= 1.0:
+        _fail("per_beta", c.per_beta, "must be in [0, 1]")
+    for name in ("weight_decay", "grad_clip", "ou_theta", "ou_sigma", "noise_min", "target_noise", "target_noise_clip", "per_alpha"):
         if getattr(c, name) < 0:
             _fail(name, getattr(c, name), "must be >= 0")
     if c.ou_theta > 1.0:
@@ -206,6 +240,8 @@ def validate(c: Config) -> None:
         _fail("noise_decay", c.noise_decay, "must be in (0, 1]")
     if c.noise_min > 1.0:
         _fail("noise_min", c.noise_min, "must be <= 1 (a fraction of the initial scale)")
+    if c.per_eps <= 0:
+        _fail("per_eps", c.per_eps, "must be > 0 (a priority of 0 is never sampled again)")
     if not isinstance(c.hidden, tuple) or not c.hidden or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in c.hidden):
         _fail("hidden", c.hidden, "must be a non-empty tuple of positive ints")
     if c.norm not in NORMS:

@@ -21,6 +21,16 @@ def episodes(done: np.ndarray, score: np.ndarray, length: np.ndarray) -> tuple[n
     return np.asarray(score)[done], np.asarray(length)[done]
 
 
+def episode_returns(log) -> np.ndarray:
+    """Each finished episode's per-agent returns (episodes, agents), in episode order."""
+    return np.asarray(log.returns)[np.asarray(log.done, bool)]
+
+
+def rule_scores(returns: np.ndarray, rule: str) -> np.ndarray:
+    """Episode scores (episodes,) of per-agent returns under a score rule (max, mean, sum)."""
+    return {"max": np.max, "mean": np.mean, "sum": np.sum}[rule](np.asarray(returns, np.float32), axis=-1)
+
+
 def solve_step(done: np.ndarray, solved: int | None) -> int | None:
     """The env step (1-based) in which episode number ``solved`` ended; done: (steps, num_envs)."""
     if solved is None:
@@ -82,8 +92,13 @@ def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, se
     step = solve_step(log.done, solved)
     updated = np.asarray(log.updated, bool)
     last = lambda name: float(np.mean(np.asarray(log.metrics[name])[updated][-1])) if updated.any() else None
+    by_rule = {}
+    if task.target is not None:  # the same returns judged by the Udacity rule and the write-up's
+        returns = episode_returns(log)
+        by_rule = {f"solved_episode_{rule}": solved_episode(rule_scores(returns, rule), task) for rule in ("max", "mean")}
     summary = {
         "solved_episode": solved,
+        **by_rule,
         "solve_step": step,
         "episodes": int(len(scores)),
         "final_avg100": round(float(avg[-1]), 4) if len(avg) else None,

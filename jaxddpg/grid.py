@@ -13,7 +13,10 @@ import itertools
 import typing
 from dataclasses import dataclass
 
-from jaxddpg.config import Config, field_algorithms, traced_fields
+import jax
+import numpy as np
+
+from jaxddpg.config import Config, field_algorithms, field_replay, traced_fields
 
 TRACED = traced_fields()
 FIELDS = {f.name: f for f in dataclasses.fields(Config)}
@@ -79,6 +82,15 @@ class Group:
     settings: tuple[dict, ...]
 
 
+def runs_of(group: Group, seeds: int) -> tuple[np.ndarray, object]:
+    """The keys and traced hyperparameters of a group's runs, setting by setting, seeds
+    ``0..seeds-1`` under each (run ``i``: setting ``i // seeds``, seed ``i % seeds``)."""
+    keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for _ in group.settings for s in range(seeds)])
+    base = group.config.hyper()
+    rows = [base._replace(**{k: np.float32(v) for k, v in s.items()}) for s in group.settings for _ in range(seeds)]
+    return keys, jax.tree.map(lambda *xs: np.asarray(xs, np.float32), *rows)
+
+
 def expand(grid: dict[str, list], base: Config) -> list[Group]:
     """Static combinations outermost (one group each), traced combinations within a group."""
     static_keys = [k for k in grid if k not in TRACED]
@@ -100,5 +112,8 @@ def expand(grid: dict[str, list], base: Config) -> list[Group]:
             users = field_algorithms(k)
             if users is not None and config.algorithm not in users:
                 raise ValueError(f"--grid {k}: applies to algorithm {', '.join(users)} only, not to {config.algorithm}")
+            kind = field_replay(k)
+            if kind is not None and config.replay != kind:
+                raise ValueError(f"--grid {k}: applies to replay={kind} only, not to replay={config.replay}")
         groups.append(Group(i, config, static, settings))
     return groups

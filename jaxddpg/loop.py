@@ -12,6 +12,7 @@ numbers of one long scan.
 """
 from __future__ import annotations
 
+import dataclasses
 from functools import cache
 from typing import Any, Callable, NamedTuple
 
@@ -60,13 +61,15 @@ class StepLog(NamedTuple):
     """What each env step returns from the scan (a leading time axis once scanned).
 
     done, score (the task's episode score, e.g. Tennis's max over agents of the episode
-    return), length: (num_envs,) for the episodes that ended this step; avg100: the moving
+    return), length: (num_envs,) and returns (num_envs, agents), each agent's episode return,
+    for the episodes that ended this step; avg100: the moving
     average after it; updated: whether a gradient update ran; metrics: the last update's
     (the algorithm's losses and Q statistics; per agent for per-agent learners)."""
 
     done: jax.Array
     score: jax.Array
     length: jax.Array
+    returns: jax.Array
     avg100: jax.Array
     updated: jax.Array
     metrics: dict
@@ -107,8 +110,19 @@ def record_episodes(recent, episodes, solved, done, score, task: Task):
     keep = valid & (k >= count - window)
     recent = recent.at[jnp.where(keep, index % window, window)].set(new, mode="drop")
     episodes = episodes + count
-    avg = jnp.sum(recent) / jnp.maximum(jnp.minimum(episodes, window), 1)
-    return recent, episodes, solved, avg
+    return recent, episodes, solved, window_average(recent, episodes)
+
+
+def task_of(c: Config, task: Task | None = None) -> Task:
+    """The task a run of ``c`` is scored and solved by: ``task`` (default: its env's), with
+    ``c.solve_metric`` as the score rule where set."""
+    task = task if task is not None else ENVS[c.env].task
+    return task if c.solve_metric is None else dataclasses.replace(task, score=c.solve_metric)
+
+
+def window_average(recent: jax.Array, episodes: jax.Array) -> jax.Array:
+    """The mean of the score ring ``recent`` (window,) after ``episodes`` episodes."""
+    return jnp.sum(recent) / jnp.maximum(jnp.minimum(episodes, recent.shape[0]), 1)
 
 
 def spec_of(env, num_envs: int) -> Spec:
@@ -126,7 +140,7 @@ def build(c: Config, agent: Agent | None = None, env=None, task: Task | None = N
     """The env (one, unbatched), task, spec and agent of ``c``: those ``c`` names
     (``c.env``, ``c.algorithm``) unless given."""
     env = env if env is not None else make_env(c.env, c.ball_velocity_bug, c.max_episode_steps)
-    task = task if task is not None else ENVS[c.env].task
+    task = task_of(c, task)
     spec = spec_of(env, c.num_envs)
     return Parts(env, task, spec, agent if agent is not None else AGENTS[c.algorithm](c, spec))
 
@@ -136,13 +150,14 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
     env, task, spec, agent = build(c, agent, env, task)
     vec = make_vec_env(c.num_envs, env)
     rows = c.buffer_size // spec.num_agents
+    prioritized = c.replay == "prioritized"
 
     def init(key: jax.Array, hyper=None) -> Carry:
         del hyper  # nothing at init depends on traced hyperparameters
         k_agent, k_env, k_run = jax.random.split(key, 3)
         return Carry(
             agent=agent.init(k_agent),
-            replay=replay.init(rows, spec.num_agents, spec.obs_size, spec.action_size),
+            replay=replay.init(rows, spec.num_agents, spec.obs_size, spec.action_size, agent.unit, prioritized),
             env_state=vec.reset(k_env),
             key=k_run,
             step=jnp.int32(0),
@@ -152,16 +167,32 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             diverged_step=jnp.int32(-1),
         )
 
-    def learn(agent_state, buf, key, hyper):
-        def one(s, k):
-            return agent.update(s, agent.sample(buf, k, c.batch_size), jax.random.fold_in(k, 1), hyper)
+    def learn(agent_state, priorities, buf, key, hyper, beta):
+        """updates_per_step updates; with prioritised replay each refreshes the priorities
+        of what it sampled. Returns (agent state, metrics, ok, priorities)."""
 
-        new, metrics = jax.lax.scan(one, agent_state, jax.random.split(key, c.updates_per_step))
+        def one(carry, k):
+            s, pri = carry
+            b = buf.replace(priorities=pri)
+            index, weight = replay.draw(b, k, c.batch_size, beta)
+            s, metrics, td_error = agent.update(s, replay.gather(b, index), weight, jax.random.fold_in(k, 1), hyper)
+            if prioritized:
+                pri = replay.reprioritise(b, index, td_error, hyper.per_alpha, hyper.per_eps).priorities
+            return (s, pri), metrics
+
+        (new, priorities), metrics = jax.lax.scan(one, (agent_state, priorities), jax.random.split(key, c.updates_per_step))
         ok = _finite(metrics)  # the learners' losses read NaN when a gradient is not finite
         keep = lambda n, o: jnp.where(ok, n, o)
-        return jax.tree.map(keep, new, agent_state), jax.tree.map(lambda m: keep(m[-1], 0.0), metrics), ok
+        return jax.tree.map(keep, new, agent_state), jax.tree.map(lambda m: keep(m[-1], 0.0), metrics), ok, priorities
 
-    def env_step(carry: Carry, hyper) -> tuple[Carry, StepLog]:
+    def learning_hyper(carry: Carry, hyper):
+        """hyper with the tau schedule applied (tau_early while the average is low)."""
+        low = (hyper.tau_early > 0) & (window_average(carry.recent, carry.episodes) < hyper.tau_early_below)
+        return hyper._replace(tau=jnp.where(low, hyper.tau_early, hyper.tau))
+
+    def env_step(carry: Carry, hyper, horizon) -> tuple[Carry, StepLog]:
+        """One env step of every env, then the updates; ``horizon``: the env step at which
+        prioritised replay's importance exponent reaches 1 (the run's budget)."""
         key, k_noise, k_random, k_update = jax.random.split(carry.key, 4)
         state = carry.env_state
         first = state.info["steps"] == 0
@@ -176,16 +207,18 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
         ))
 
         learning = (carry.step + 1 >= c.learning_starts) & (carry.diverged_step < 0) & ((carry.step + 1) % c.update_every == 0)
-        zeros = jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype),
-                             jax.eval_shape(lambda: learn(agent_state, buf, k_update, hyper)[1]))
-        agent_state, metrics, ok = jax.lax.cond(learning, lambda s: learn(s, buf, k_update, hyper),
-                                                lambda s: (s, zeros, jnp.bool_(True)), agent_state)
+        h = learning_hyper(carry, hyper)
+        beta = hyper.per_beta + (1.0 - hyper.per_beta) * jnp.minimum(carry.step / horizon, 1.0) if prioritized else None
+        update = lambda s, pri: learn(s, pri, buf, k_update, h, beta)
+        zeros = jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), jax.eval_shape(update, agent_state, buf.priorities)[1])
+        agent_state, metrics, ok, priorities = jax.lax.cond(
+            learning, update, lambda s, pri: (s, zeros, jnp.bool_(True), pri), agent_state, buf.priorities)
         done = nxt.done
         score = task.episode_score(nxt.info["final_returns"])
         recent, episodes, solved, avg = record_episodes(carry.recent, carry.episodes, carry.solved_episode, done, score, task)
         new = Carry(
             agent=agent_state,
-            replay=buf,
+            replay=buf.replace(priorities=priorities),
             env_state=nxt,
             key=key,
             step=carry.step + 1,
@@ -194,7 +227,8 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             solved_episode=solved,
             diverged_step=jnp.where(ok, carry.diverged_step, carry.step),
         )
-        log = StepLog(done=done > 0, score=score, length=nxt.info["final_steps"], avg100=avg, updated=learning & ok, metrics=metrics)
+        log = StepLog(done=done > 0, score=score, length=nxt.info["final_steps"], returns=nxt.info["final_returns"], avg100=avg,
+                      updated=learning & ok, metrics=metrics)
         return new, log
 
     def run(carry: Carry, hyper, length: int, end=None, stop_when_solved=None) -> tuple[Carry, StepLog]:
@@ -204,15 +238,16 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
         next to nothing), leave the carry unchanged and log zeros. So one compiled chunk
         serves every budget and the log of a stopped run ends exactly where it stopped."""
         hyper = c.hyper() if hyper is None else hyper
+        horizon = jnp.float32(c.total_steps if end is None else end)
         if end is None and stop_when_solved is None:
-            return jax.lax.scan(lambda cr, _: env_step(cr, hyper), carry, None, length=length)
+            return jax.lax.scan(lambda cr, _: env_step(cr, hyper, horizon), carry, None, length=length)
         end = jnp.int32(jnp.iinfo(jnp.int32).max) if end is None else end
         stop = jnp.bool_(False) if stop_when_solved is None else stop_when_solved
-        blank = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(env_step, carry, hyper)[1])
+        blank = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(env_step, carry, hyper, horizon)[1])
 
         def guarded(cr: Carry, _):
             active = (cr.step < end) & ~(stop & (cr.solved_episode >= 0))
-            return jax.lax.cond(active, lambda x: env_step(x, hyper), lambda x: (x, blank), cr)
+            return jax.lax.cond(active, lambda x: env_step(x, hyper, horizon), lambda x: (x, blank), cr)
 
         return jax.lax.scan(guarded, carry, None, length=length)
 

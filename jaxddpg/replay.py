@@ -6,12 +6,21 @@ Inserts write at a modulo index (O(rows added), never O(capacity)). ``next_obs``
 (an auto-reset env's next observation is the new episode's), and ``terminated`` and
 ``truncated`` are kept apart so the learner bootstraps through a time limit but not through
 a lost ball.
+
+A learner samples units: ``"agent"`` (a learner shared by all agents trains on one agent's
+transition of a row: rows x agents units) or ``"row"`` (joint rows). Sampling is uniform over
+the filled units, or, with ``priorities``, proportional to them (Schaul et al. 2016,
+proportional variant: ``jaxddpg.sumtree`` holds ``p ** alpha`` per unit).
 """
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+from jaxddpg import sumtree
+
+UNITS = ("agent", "row")
 
 
 @struct.dataclass
@@ -29,25 +38,46 @@ class Transitions:
 
 
 @struct.dataclass
+class Priorities:
+    """tree: a sum tree of ``p ** alpha`` over the units (row-major: unit ``row * per_row +
+    agent``); top: the largest ``p ** alpha`` so far, which new units enter with (1 at first)."""
+
+    tree: jax.Array
+    top: jax.Array
+
+
+@struct.dataclass
 class Replay:
-    """``data`` holds (capacity, ...) arrays; ``insert`` the next row; ``size`` the filled rows."""
+    """``data`` holds (capacity, ...) arrays; ``insert`` the next row; ``size`` the filled rows;
+    ``priorities``: None for uniform sampling; ``per_row``: units per row (static)."""
 
     data: Transitions
     insert: jax.Array
     size: jax.Array
+    priorities: Priorities | None = None
+    per_row: int = struct.field(pytree_node=False, default=1)
 
     @property
     def capacity(self) -> int:
         return self.data.terminated.shape[0]
 
 
-def init(capacity: int, agents: int, obs_size: int, action_size: int) -> Replay:
-    """An empty buffer of ``capacity`` joint rows."""
+def units_per_row(unit: str, agents: int) -> int:
+    if unit not in UNITS:
+        raise ValueError(f"unknown replay unit {unit!r}; expected one of {UNITS}")
+    return agents if unit == "agent" else 1
+
+
+def init(capacity: int, agents: int, obs_size: int, action_size: int, unit: str = "agent", prioritized: bool = False) -> Replay:
+    """An empty buffer of ``capacity`` joint rows, sampled by ``unit``, with a priority tree
+    over its units when ``prioritized``."""
     if capacity < 1:
         raise ValueError(f"replay capacity must be >= 1 row, got {capacity}")
     z = lambda *shape: jnp.zeros((capacity, *shape), jnp.float32)
     data = Transitions(z(agents, obs_size), z(agents, action_size), z(agents), z(agents, obs_size), z(), z())
-    return Replay(data=data, insert=jnp.int32(0), size=jnp.int32(0))
+    per_row = units_per_row(unit, agents)
+    priorities = Priorities(sumtree.init(capacity * per_row), jnp.float32(1.0)) if prioritized else None
+    return Replay(data=data, insert=jnp.int32(0), size=jnp.int32(0), priorities=priorities, per_row=per_row)
 
 
 def add(replay: Replay, batch: Transitions) -> Replay:
@@ -57,25 +87,53 @@ def add(replay: Replay, batch: Transitions) -> Replay:
         raise ValueError(f"cannot add {k} rows to a buffer of capacity {replay.capacity}")
     idx = (replay.insert + jnp.arange(k)) % replay.capacity
     data = jax.tree.map(lambda store, x: store.at[idx].set(x.astype(store.dtype)), replay.data, batch)
-    return Replay(
-        data=data,
-        insert=(replay.insert + k) % replay.capacity,
-        size=jnp.minimum(replay.size + k, replay.capacity),
-    )
+    priorities = replay.priorities
+    if priorities is not None:  # new units enter at the largest priority so far
+        units = (idx[:, None] * replay.per_row + jnp.arange(replay.per_row)).reshape(-1)
+        priorities = priorities.replace(tree=sumtree.write(priorities.tree, units, jnp.full(units.shape, priorities.top)))
+    return replay.replace(data=data, insert=(replay.insert + k) % replay.capacity,
+                          size=jnp.minimum(replay.size + k, replay.capacity), priorities=priorities)
+
+
+def draw(replay: Replay, key: jax.Array, batch_size: int, beta=None) -> tuple[jax.Array, jax.Array | None]:
+    """``batch_size`` unit indices and their importance weights (None when uniform).
+
+    Uniform: with replacement over the filled units. Prioritised: unit ``j`` with probability
+    ``P(j) = p_j ** alpha / sum``, stratified (``sumtree.sample``), weighted by
+    ``(filled * P(j)) ** -beta`` divided by the batch's largest weight, so weights only scale
+    updates down (Schaul et al. 2016, Algorithm 1)."""
+    filled = replay.size * replay.per_row
+    if replay.priorities is None:
+        return jax.random.randint(key, (batch_size,), 0, jnp.maximum(filled, 1)), None
+    tree = replay.priorities.tree
+    index = sumtree.sample(tree, key, batch_size)
+    share = sumtree.get(tree, index) / sumtree.total(tree)
+    weight = (filled * share) ** -beta
+    return index, weight / jnp.max(weight)
+
+
+def gather(replay: Replay, index: jax.Array) -> Transitions:
+    """The transitions of units ``index`` (B,): joint rows, or single-agent transitions
+    (obs (B, O)...) with the row's flags when units are (row, agent) pairs."""
+    d = replay.data
+    if replay.per_row == 1:
+        return jax.tree.map(lambda store: store[index], d)
+    row, agent = index // replay.per_row, index % replay.per_row
+    return Transitions(obs=d.obs[row, agent], action=d.action[row, agent], reward=d.reward[row, agent],
+                       next_obs=d.next_obs[row, agent], terminated=d.terminated[row], truncated=d.truncated[row])
+
+
+def reprioritise(replay: Replay, index: jax.Array, td_error: jax.Array, alpha, eps) -> Replay:
+    """Sets the priorities of units ``index`` to ``(|td_error| + eps) ** alpha``, after the
+    update that sampled them. A non-finite error (an update that diverged: the run stops
+    learning) leaves the unit at the largest priority rather than poisoning the tree."""
+    p = (jnp.abs(td_error) + eps) ** alpha
+    p = jnp.where(jnp.isfinite(p), p, replay.priorities.top)
+    tree = sumtree.write(replay.priorities.tree, index, p)
+    return replay.replace(priorities=Priorities(tree=tree, top=jnp.maximum(replay.priorities.top, jnp.max(p))))
 
 
 def sample(replay: Replay, key: jax.Array, batch_size: int) -> Transitions:
-    """``batch_size`` joint rows, uniform over the filled rows (with replacement)."""
-    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(replay.size, 1))
-    return jax.tree.map(lambda store: store[idx], replay.data)
-
-
-def sample_agents(replay: Replay, key: jax.Array, batch_size: int) -> Transitions:
-    """``batch_size`` single-agent transitions, uniform over (filled row, agent) pairs: what a
-    learner shared by all agents trains on. Row flags are repeated for the agent drawn."""
-    agents = replay.data.reward.shape[1]
-    flat = jax.random.randint(key, (batch_size,), 0, jnp.maximum(replay.size * agents, 1))
-    row, agent = flat // agents, flat % agents
-    d = replay.data
-    return Transitions(obs=d.obs[row, agent], action=d.action[row, agent], reward=d.reward[row, agent],
-                       next_obs=d.next_obs[row, agent], terminated=d.terminated[row], truncated=d.truncated[row])
+    """``batch_size`` units (uniform, or by priority without the weights): what tests and
+    probes use; the loop calls ``draw`` and ``gather`` to keep the indices and weights."""
+    return gather(replay, draw(replay, key, batch_size, beta=1.0)[0])

@@ -1,8 +1,10 @@
 """Sweep results as tables and figures: per-run rows, per-config aggregates, learning curves.
 
-Episodes to solve are right-censored (a run that never solves has an unknown, larger value),
-so medians and quartiles count unsolved runs as +inf: a median exists only when at least half
-the runs solved, and is reported as None otherwise.
+Episodes to solve are right-censored (a run that never solves has an unknown, larger value).
+The aggregates give Kaplan-Meier medians with 95% intervals, each unsolved run censored at
+its own last episode (``jaxddpg.stats``), interquartile means of the final and best
+100-episode averages with bootstrap intervals, and, for continuity, the plain medians and
+quartiles that count unsolved runs as +inf.
 """
 from __future__ import annotations
 
@@ -14,18 +16,27 @@ import numpy as np
 
 from jaxddpg.artifacts import atomic_write
 from jaxddpg.episodes import moving_average
+from jaxddpg.stats import Survival, censored_quantiles, iqm_interval, kaplan_meier
 
 
-def censored_quantiles(solved: list[int | None]) -> dict:
-    """Median and quartiles of episodes to solve, unsolved runs counted as +inf."""
-    x = np.array([np.inf if s is None else s for s in solved], float)
-    with np.errstate(invalid="ignore"):  # inf - inf while interpolating between two unsolved runs
-        q = {name: float(np.quantile(x, p)) for name, p in (("q25", 0.25), ("median", 0.5), ("q75", 0.75))}
-    return {k: (None if not np.isfinite(v) else v) for k, v in q.items()}
+def survival_of(runs: list[dict], what: str = "episodes") -> Survival:
+    """The Kaplan-Meier estimate over runs (summary rows) of episodes or seconds to solve:
+    a solved run at its solve, an unsolved one censored at its last episode (its run time)."""
+    if what == "episodes":
+        times = [r["solved_episode"] if r["solved_episode"] is not None else r["episodes"] for r in runs]
+    else:
+        times = [r["seconds_to_solve"] if r["seconds_to_solve"] is not None else r["wall_seconds"] for r in runs]
+    return kaplan_meier(times, [r["solved_episode"] is not None for r in runs])
+
+
+def _estimates(name: str, point, low, high) -> dict:
+    return {name: point, f"{name}_low": low, f"{name}_high": high}
 
 
 def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
-    """One row per distinct setting of ``keys``: runs, solve rate, episodes and seconds to solve."""
+    """One row per distinct setting of ``keys``: runs, solve rate, Kaplan-Meier medians of
+    episodes and seconds to solve with 95% intervals, IQMs of the final and best 100-episode
+    averages with 95% bootstrap intervals, and the censored medians and quartiles."""
     out: dict[tuple, list[dict]] = {}
     for r in rows:
         out.setdefault(tuple(r[k] for k in keys), []).append(r)
@@ -35,11 +46,16 @@ def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
         eps = censored_quantiles(solved)
         secs = censored_quantiles([r["seconds_to_solve"] for r in runs])
         stab = [r["post_solve_stability"] for r in runs if r["post_solve_stability"] is not None]
+        km_eps, km_secs = survival_of(runs, "episodes"), survival_of(runs, "seconds")
         table.append({
             **dict(zip(keys, setting)),
             "runs": len(runs),
             "solved": sum(s is not None for s in solved),
             "solve_rate": sum(s is not None for s in solved) / len(runs),
+            **_estimates("km_median_episodes", km_eps.median, km_eps.median_low, km_eps.median_high),
+            **_estimates("km_median_seconds", km_secs.median, km_secs.median_low, km_secs.median_high),
+            **_estimates("iqm_final_avg100", *iqm_interval([r["final_avg100"] for r in runs])),
+            **_estimates("iqm_max_avg100", *iqm_interval([r["max_avg100"] for r in runs])),
             "median_episodes": eps["median"], "q25_episodes": eps["q25"], "q75_episodes": eps["q75"],
             "median_seconds": secs["median"],
             "median_final_avg100": _median([r["final_avg100"] for r in runs]),
@@ -48,6 +64,20 @@ def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
             "diverged": sum(r["diverged_step"] is not None for r in runs),
         })
     return table
+
+
+def with_intervals(table: list[dict]) -> list[dict]:
+    """Aggregate rows for printing: each estimate with a ``_low``/``_high`` pair shown as
+    "value [low, high]" (an open end as "-")."""
+    fmt = lambda v: "-" if v is None else f"{v:.3g}"
+    out = []
+    for row in table:
+        shown = {k: v for k, v in row.items() if not k.endswith(("_low", "_high"))}
+        for k in shown:
+            if f"{k}_low" in row and row[k] is not None:
+                shown[k] = f"{fmt(row[k])} [{fmt(row[f'{k}_low'])}, {fmt(row[f'{k}_high'])}]"
+        out.append(shown)
+    return out
 
 
 def _median(values) -> float | None:
@@ -163,6 +193,35 @@ def plot_solve_distribution(path: Path, labels: list[str], solved_by_label: dict
         ax.legend(loc="lower right", fontsize=8)
     ax.set_xticks(range(len(labels)), labels, rotation=20 if len(labels) > 3 else 0, ha="right" if len(labels) > 3 else "center", fontsize=8)
     ax.set_ylabel("episodes to solve")
+    _save(fig, path)
+
+
+def plot_survival(path: Path, labels: list[str], runs_by_label: dict[str, list[dict]], title: str = "") -> None:
+    """Per setting, the Kaplan-Meier share of runs solved by each episode (one minus the
+    survival curve of the unsolved) with its pointwise 95% band; unsolved runs are
+    censored at their own last episode, marked with a tick."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, label in enumerate(labels):
+        runs = runs_by_label[label]
+        km = survival_of(runs)
+        color = f"C{i % 10}"
+        x = np.concatenate([[0.0], km.times])
+        step = lambda y: np.concatenate([[0.0], 1.0 - y])
+        median = "-" if km.median is None else f"{km.median:.0f}"
+        ax.step(x, step(km.unsolved), where="post", color=color, lw=1.5,
+                label=f"{label}: {sum(r['solved_episode'] is not None for r in runs)}/{len(runs)} solved, median {median}")
+        ax.fill_between(x, step(km.high), step(km.low), step="post", color=color, alpha=0.15)
+        censored = [r["episodes"] for r in runs if r["solved_episode"] is None]
+        if censored:
+            at = np.searchsorted(km.times, censored, side="right") - 1
+            ax.plot(censored, 1.0 - km.unsolved[at], "|", color=color, ms=10)
+    ax.axhline(0.5, color="0.6", lw=0.7, ls=":")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("share of runs solved (Kaplan-Meier)")
+    ax.set_title(title or "solved by episode; band: 95% pointwise, |: unsolved run censored", fontsize=9)
+    ax.legend(loc="lower right", fontsize=8)
     _save(fig, path)
 
 

@@ -7,8 +7,10 @@ averaged across runs. Run seed ``s`` uses ``PRNGKey(s)`` under every setting, so
 compared on the same seeds.
 
 Writes into ``--out``: sweep.json (what was asked), summary.csv (one row per run),
-aggregate.csv (one row per setting), scores.npz, curves.png, solve.png, and with a single
-swept field ``solve_vs_<field>.png``. Interrupted, the same command resumes where it stopped:
+aggregate.csv (one row per setting: Kaplan-Meier medians and interquartile means with 95%
+intervals, ``jaxddpg.stats``), scores.npz, curves.png, solve.png, survival.png (share solved
+by episode, one Kaplan-Meier curve per setting), and with a single swept field
+``solve_vs_<field>.png``. Interrupted, the same command resumes where it stopped:
 finished groups are kept, the running group continues from its last checkpoint.
 """
 from __future__ import annotations
@@ -29,8 +31,8 @@ from jaxddpg import artifacts, compile_cache, report
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count
 from jaxddpg.devices import use_cpu_cores
-from envs.registry import ENVS
-from jaxddpg.grid import Group, expand, parse_grid
+from jaxddpg.loop import task_of
+from jaxddpg.grid import Group, expand, parse_grid, runs_of
 from jaxddpg.runner import check_memory, run
 
 SPEC = "sweep.json"
@@ -59,6 +61,9 @@ PRESETS = {
                    8, 40_000, base=FAST, stop_when_solved=True),
     "algorithms": Preset("every algorithm on 8 seeds with one budget (docs/results.md, the comparison)", 8, 100_000,
                          grid=("algorithm=ddpg,ddpg-independent,maddpg,td3",)),
+    "study": Preset("algorithm x replay (uniform, prioritized) on 16 seeds, each the full 100k env steps (the README's "
+                    "controlled comparison; resumable, several hours on 2 cores)", 16, 100_000,
+                    grid=("algorithm=ddpg,ddpg-independent,maddpg,td3", "replay=uniform,prioritized")),
 }
 
 
@@ -66,7 +71,7 @@ PRESETS = {
 class Args:
     """Sweep a grid of settings (algorithms, envs, hyperparameters) x seeds."""
 
-    preset: Literal["quick", "fast", "writeup-figure2", "writeup-figure1", "algorithms"] | None = None
+    preset: Literal["quick", "fast", "writeup-figure2", "writeup-figure1", "algorithms", "study"] | None = None
     """A named sweep (its grid, seeds and budget; --grid, --seeds and --total-steps override)."""
     grid: tyro.conf.UseAppendAction[tuple[str, ...]] = ()
     """key=v1,v2,... over any config field (repeatable); hidden widths as 64x64."""
@@ -136,18 +141,13 @@ def _run_group(g: Group, spec: dict, out: Path, args: Args) -> dict:
                                     "over several hosts needs --out on a filesystem they share")
         with np.load(done_file, allow_pickle=False) as z:
             return json.loads(z["rows"].tobytes().decode()) | {"scores": [z[f"scores{i}"] for i in range(int(z["runs"]))]}
-    keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for _ in g.settings for s in range(seeds)])
-    base = g.config.hyper()
-    hyper = jax.tree.map(
-        lambda *xs: np.asarray(xs, np.float32),
-        *[base._replace(**{k: np.float32(v) for k, v in s.items()}) for s in g.settings for _ in range(seeds)],
-    )
+    keys, hyper = runs_of(g, seeds)
     label = ", ".join(f"{k}={v}" for k, v in rows_format(g.static).items()) or "default"
     print(f"group {g.index + 1}: {label}: {len(g.settings)} setting(s) x {seeds} seeds = {len(keys)} runs")
     result = run(g.config, keys, hyper, stop_when_solved=spec["stop_when_solved"], progress=args.progress,
                  checkpoint=out / "groups" / f"g{g.index}.ckpt.npz", checkpoint_every=args.checkpoint_every, resume=True)
     rows, scores = [], []
-    task = ENVS[g.config.env].task
+    task = task_of(g.config)
     diverged = result.diverged_step
     for i in range(len(keys)):
         setting = g.settings[i // seeds]
@@ -239,8 +239,10 @@ def sweep(args: Args) -> list[dict]:
     if jax.process_index() == 0:
         _write_outputs(Path(out), rows, scores, table, swept, args.preset)
     print(f"\n{runs} runs in {len(groups)} compiled group(s)")
-    print(report.text_table(table, swept + ["runs", "solved", "median_episodes", "q25_episodes", "q75_episodes",
-                                            "median_seconds", "median_final_avg100", "diverged"]))
+    print(report.text_table(report.with_intervals(table), swept + [
+        "runs", "solved", "km_median_episodes", "km_median_seconds", "iqm_final_avg100", "iqm_max_avg100", "diverged"]))
+    print("Kaplan-Meier medians (unsolved runs censored at their last episode) and interquartile means, "
+          "with 95% intervals in brackets")
     for r in rows:
         if r["diverged_step"] is not None:
             print(f"diverged: {', '.join(f'{k}={r[k]}' for k in swept)} seed {r['seed']} at env step {r['diverged_step']}")
@@ -263,6 +265,7 @@ def _write_outputs(out: Path, rows, scores, table, swept, preset: str | None) ->
     solved = {lb: [r["solved_episode"] for r in rows if label(r) == lb] for lb in labels}
     report.plot_curves(out / "curves.png", labels, by_label)
     report.plot_solve_distribution(out / "solve.png", labels, solved)
+    report.plot_survival(out / "survival.png", labels, {lb: [r for r in rows if label(r) == lb] for lb in labels})
     if len(swept) == 1:
         report.plot_against(out / f"solve_vs_{swept[0]}.png", swept[0], rows, table)
 

@@ -18,12 +18,12 @@ from pathlib import Path
 import jax
 import tyro
 
-from envs.registry import ENVS
 from jaxddpg import artifacts, compile_cache, report
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import PRESETS, Config, check_count
 from jaxddpg.devices import use_cpu_cores
-from jaxddpg.loop import build, replay_bytes
+from jaxddpg.episodes import episode_returns
+from jaxddpg.loop import build, replay_bytes, task_of
 from jaxddpg.runner import run
 
 RUN = "run.json"
@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> dict:
     except (FileExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
-    task = ENVS[c.env].task
+    task = task_of(c)
     print(f"jaxddpg.train: {c.algorithm} on {c.env}, seed {seed}, {c.total_steps:,} env steps max, {c.num_envs} env(s), "
           f"replay {replay_bytes(c) / 2**20:,.0f} MiB, on {jax.devices()[0].platform} -> {out}")
     checkpoint = out / CHECKPOINT
@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> dict:
                "config": artifacts.config_dict(c)}
     if age is not None and summary["seconds_to_solve"] is not None and not result.resumed_from:
         summary["process_seconds_to_solve"] = round(age + summary["seconds_to_solve"], 2)  # from the process's start
-    artifacts.write_scores_csv(out / "scores.csv", scores, lengths)
+    artifacts.write_scores_csv(out / "scores.csv", scores, lengths, episode_returns(result.log_of(0)), task.window)
     solved = summary["solved_episode"]
     title = f"jaxddpg {c.algorithm} on {c.env}, seed {seed}: " + (f"solved at episode {solved}" if solved else "not solved")
     report.plot_scores(out / "scores.png", scores, title, task)

@@ -35,8 +35,8 @@ def _batch(agent, key, rows=64):
         obs=jax.random.normal(k[0], (rows, 2, 24)), action=jax.random.uniform(k[1], (rows, 2, 2), minval=-1, maxval=1),
         reward=jax.random.choice(k[2], jnp.array([0.0, 0.1, -0.01]), (rows, 2)), next_obs=jax.random.normal(k[3], (rows, 2, 24)),
         terminated=jnp.zeros(rows), truncated=jnp.zeros(rows))
-    buf = replay.add(replay.init(rows, 2, 24, 2), data)
-    return agent.sample(buf, key, 64)
+    buf = replay.add(replay.init(rows, 2, 24, 2, agent.unit), data)
+    return replay.sample(buf, key, 64)
 
 
 def _changed(a, b) -> bool:
@@ -55,7 +55,8 @@ def test_shapes_of_acting_and_updating(algorithm):
     assert _changed(action, greedy) and same is state  # noise only when exploring
     np.testing.assert_allclose(agent.policy(agent.export(state)["actor"], obs), greedy, atol=1e-6)
     assert int(after.exploration.step) == 1 and after.exploration.noise.shape == (3, 2, 2)
-    new, metrics = jax.jit(agent.update)(state, _batch(agent, jax.random.PRNGKey(3)), jax.random.PRNGKey(4), c.hyper())
+    new, metrics, td_error = jax.jit(agent.update)(state, _batch(agent, jax.random.PRNGKey(3)), None, jax.random.PRNGKey(4), c.hyper())
+    assert td_error.shape == (64,) and bool(jnp.all(jnp.isfinite(td_error)))
     chex.assert_trees_all_equal_shapes(new, state)
     per_agent = algorithm in ("ddpg-independent", "maddpg")
     for name in ("critic_loss", "actor_loss", "q_mean"):
@@ -66,7 +67,7 @@ def test_shapes_of_acting_and_updating(algorithm):
 def test_one_update_changes_the_networks_and_their_targets(algorithm):
     c, agent = _agent(algorithm)
     state = agent.init(jax.random.PRNGKey(0))
-    new, _ = agent.update(state, _batch(agent, jax.random.PRNGKey(1)), jax.random.PRNGKey(2), c.hyper())
+    new, _, _ = agent.update(state, _batch(agent, jax.random.PRNGKey(1)), None, jax.random.PRNGKey(2), c.hyper())
     for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
         assert _changed(getattr(state.learner, name), getattr(new.learner, name)), name
     # the targets moved by tau towards the new online networks, nothing else
@@ -80,19 +81,19 @@ def test_td3_delays_its_actor_and_targets_and_smooths_the_target_action():
     state = agent.init(jax.random.PRNGKey(0))
     batch = _batch(agent, jax.random.PRNGKey(1))
     update = jax.jit(agent.update)
-    one, m1 = update(state, batch, jax.random.PRNGKey(2), c.hyper())
+    one, m1, _ = update(state, batch, None, jax.random.PRNGKey(2), c.hyper())
     nets = lambda s: s.learner.nets
     assert all(_changed(jax.tree.map(lambda x: x[i], nets(state).critic), jax.tree.map(lambda x: x[i], nets(one).critic))
                for i in range(2))  # both critics, every update
     for name in ("actor", "actor_target", "critic_target", "actor_opt"):
         assert not _changed(getattr(nets(state), name), getattr(nets(one), name)), name  # held on update 1
-    two, m2 = update(one, batch, jax.random.PRNGKey(3), c.hyper())
+    two, m2, _ = update(one, batch, None, jax.random.PRNGKey(3), c.hyper())
     for name in ("actor", "actor_target", "critic_target", "actor_opt"):
         assert _changed(getattr(nets(one), name), getattr(nets(two), name)), name  # moved on update 2
     assert int(two.learner.updates) == 2
     assert float(m1["actor_loss"]) == 0.0 and float(m2["actor_loss"]) != 0.0
     # Smoothing: the target action's noise comes from the update's key; without noise it does not.
-    losses = lambda hyper: [float(update(state, batch, jax.random.PRNGKey(k), hyper)[1]["critic_loss"]) for k in (5, 6)]
+    losses = lambda hyper: [float(update(state, batch, None, jax.random.PRNGKey(k), hyper)[1]["critic_loss"]) for k in (5, 6)]
     noisy = losses(c.hyper())
     assert noisy[0] != noisy[1]
     plain = losses(c.hyper()._replace(target_noise=jnp.float32(0.0)))
@@ -118,8 +119,8 @@ def test_maddpg_critics_read_the_other_agents_observation_and_action():
         assert _changed(base, grad(other)), field
     # and the update itself: agent A's new critic depends on agent B's observations
     shifted = batch.replace(obs=batch.obs.at[:, 1].add(1.0))
-    a = agent.update(state, batch, jax.random.PRNGKey(2), c.hyper())[0].learner.critic
-    b = agent.update(state, shifted, jax.random.PRNGKey(2), c.hyper())[0].learner.critic
+    a = agent.update(state, batch, None, jax.random.PRNGKey(2), c.hyper())[0].learner.critic
+    b = agent.update(state, shifted, None, jax.random.PRNGKey(2), c.hyper())[0].learner.critic
     assert _changed(jax.tree.map(lambda x: x[0], a), jax.tree.map(lambda x: x[0], b))
 
 
@@ -131,8 +132,8 @@ def test_independent_learners_never_share_parameters():
     batch = _batch(agent, jax.random.PRNGKey(1))
     changed = batch.replace(obs=batch.obs.at[:, 1].add(1.0), action=batch.action.at[:, 1].multiply(-1.0),
                             reward=batch.reward.at[:, 1].add(0.1), next_obs=batch.next_obs.at[:, 1].add(1.0))
-    a = agent.update(state, batch, jax.random.PRNGKey(2), c.hyper())[0].learner
-    b = agent.update(state, changed, jax.random.PRNGKey(2), c.hyper())[0].learner
+    a = agent.update(state, batch, None, jax.random.PRNGKey(2), c.hyper())[0].learner
+    b = agent.update(state, changed, None, jax.random.PRNGKey(2), c.hyper())[0].learner
     first = lambda t: jax.tree.map(lambda x: x[0], t)
     second = lambda t: jax.tree.map(lambda x: x[1], t)
     chex.assert_trees_all_equal(first(a), first(b))  # agent A sees nothing of agent B's data
@@ -155,12 +156,12 @@ def _toy_agent(spec: Spec) -> Agent:
         a = policy(state.weights, obs)
         return (jnp.clip(a + 0.1 * jax.random.normal(key, a.shape), -1, 1) if explore else a), state
 
-    def update(state, batch, key, hyper):
+    def update(state, batch, weight, key, hyper):
         w = state.weights + 1e-3 * jnp.mean(batch.obs[:, 0])
-        return _ToyState(w, state.updates + 1), {"mean_reward": jnp.mean(batch.reward)}
+        return _ToyState(w, state.updates + 1), {"mean_reward": jnp.mean(batch.reward)}, jnp.zeros(batch.obs.shape[0])
 
     return Agent(init=lambda key: _ToyState(0.01 * jax.random.normal(key, (spec.obs_size, spec.action_size)), jnp.int32(0)),
-                 act=act, update=update, sample=replay.sample, export=lambda s: {"actor": s.weights}, policy=policy)
+                 act=act, update=update, unit="row", export=lambda s: {"actor": s.weights}, policy=policy)
 
 
 def test_a_toy_agent_trains_in_the_unchanged_loop():

@@ -32,7 +32,7 @@ def _rows(k, start=0, agents=2):
 
 
 def test_ring_buffer_wraps_around_and_samples_only_filled_slots():
-    buf = replay.init(10, 2, 24, 2)
+    buf = replay.init(10, 2, 24, 2, "row")
     buf = replay.add(buf, _rows(4))
     assert int(buf.size) == 4 and int(buf.insert) == 4
     drawn = replay.sample(buf, jax.random.PRNGKey(0), 1000)
@@ -40,7 +40,7 @@ def test_ring_buffer_wraps_around_and_samples_only_filled_slots():
     assert set(np.asarray(drawn.reward[:, 0]).tolist()) == {0.0, 1.0, 2.0, 3.0}  # never an empty slot
     chex.assert_trees_all_equal(drawn.next_obs[:, :, 0], drawn.reward + 0.5)  # rows stay together
     chex.assert_trees_all_equal(drawn.reward[:, 1], drawn.reward[:, 0] + 0.1)  # and so do the agents of a row
-    flat = replay.sample_agents(buf, jax.random.PRNGKey(1), 4000)
+    flat = replay.sample(replay.add(replay.init(10, 2, 24, 2, "agent"), _rows(4)), jax.random.PRNGKey(1), 4000)
     assert flat.obs.shape == (4000, 24) and flat.action.shape == (4000, 2)
     values = np.round(np.asarray(flat.reward, np.float64), 3)
     assert set(values.tolist()) == {0.0, 0.1, 1.0, 1.1, 2.0, 2.1, 3.0, 3.1}  # both agents of every filled row
@@ -99,7 +99,7 @@ def test_update_lowers_the_critic_loss_on_a_fixed_batch():
         reward=jax.random.choice(keys[2], jnp.array([0.0, 0.1, -0.01]), (k,)), next_obs=jax.random.normal(keys[0], (k, 24)) * 0.5,
         terminated=jnp.zeros(k), truncated=jnp.zeros(k),
     )
-    step = jax.jit(lambda l: ddpg.update(l, batch, c.hyper(), c, 2))
+    step = jax.jit(lambda l: ddpg.update(l, batch, c.hyper(), c, 2)[:2])
     losses = []
     for _ in range(200):
         learner, m = step(learner)
@@ -142,11 +142,33 @@ def test_episode_bookkeeping_matches_the_host_side_summary():
     assert [solve_step(two_envs, e) for e in (1, 2, 3, None)] == [2, 2, 4, None]
 
 
+def test_the_mean_solve_metric_scores_episodes_by_the_mean_over_agents():
+    c = TINY.replace(total_steps=1500, learning_starts=1500, solve_metric="mean")  # random play
+    carry, log = jax.jit(make_train(c))(jax.random.PRNGKey(0))
+    done = np.asarray(log.done)
+    returns = np.asarray(log.returns)[done]
+    np.testing.assert_array_equal(np.asarray(log.score)[done], returns.mean(-1).astype(np.float32))
+    np.testing.assert_allclose(log.avg100[-1], moving_average(returns.mean(-1))[-1], atol=1e-6)
+    assert np.any(returns.max(-1) > returns.mean(-1))  # the rules differ on these episodes
+
+
+def test_the_tau_schedule_applies_its_early_tau_only_below_its_average():
+    c = TINY.replace(tau=1e-3, tau_early=1.0)  # tau 1: the targets copy the online networks
+    train = jax.jit(make_train(c))
+    learner = lambda below: train(jax.random.PRNGKey(0), c.hyper()._replace(tau_early_below=np.float32(below)))[0].agent.learner
+    always = learner(100.0)  # every average is below 100
+    chex.assert_trees_all_equal(always.critic_target, always.critic)
+    never = learner(-1.0)  # no Tennis average is below -1: tau stays 1e-3
+    assert not np.array_equal(never.critic_target["params"]["Dense_0"]["kernel"], never.critic["params"]["Dense_0"]["kernel"])
+
+
 @pytest.mark.parametrize(
     "change, field",
     [({"lr_actor": -1e-3}, "lr_actor"), ({"batch_size": 4096, "buffer_size": 1024}, "batch_size"),
      ({"norm": "group"}, "norm"), ({"noise": "pink"}, "noise"), ({"tau": 0.0}, "tau"),
-     ({"hidden": (64, 0)}, "hidden"), ({"total_steps": 2.5}, "total_steps"), ({"gamma": 1.5}, "gamma")],
+     ({"hidden": (64, 0)}, "hidden"), ({"total_steps": 2.5}, "total_steps"), ({"gamma": 1.5}, "gamma"),
+     ({"replay": "rank"}, "replay"), ({"solve_metric": "min"}, "solve_metric"), ({"per_eps": 0.0}, "per_eps"),
+     ({"per_beta": 1.5}, "per_beta"), ({"tau_early": 2.0}, "tau_early")],
 )
 def test_bad_config_values_name_the_field(change, field):
     with pytest.raises(ValueError, match=rf"Config\.{field}="):
@@ -171,7 +193,11 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
     assert results["env_steps"] == 400 and results["config"]["hidden"] == [16, 16]
     assert results["algorithm"] == results["config"]["algorithm"] == algorithm and results["env"] == "tennis"
     rows = (out / "scores.csv").read_text().splitlines()
-    assert rows[0] == "episode,score,avg100,length" and len(rows) == results["episodes"] + 1
+    assert rows[0] == "episode,score,avg100,score_max,score_mean,length" and len(rows) == results["episodes"] + 1
+    for row in rows[1:]:  # Tennis's score is the max over agents; the mean is the write-up's printed score
+        _, score, _, high, mean, _ = map(float, row.split(","))
+        assert score == high and mean <= high + 1e-9
+    assert {"solved_episode_max", "solved_episode_mean"} <= set(results)
     # The same --out again is refused: nothing a user saved is overwritten without --force.
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 2 and "--force" in again.stderr

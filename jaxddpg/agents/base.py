@@ -31,9 +31,14 @@ class Agent(NamedTuple):
     init(key) -> state;
     act(state, obs (E, N, O), first (E,), key, hyper, explore: bool) -> (action (E, N, A) in
       [-1, 1], state), where ``first`` marks observations that start an episode;
-    update(state, batch, key, hyper) -> (state, metrics: dict of arrays), on a batch drawn by
-    sample(replay, key, batch_size); a metric must read NaN or Inf when the update was not
-    finite (the loop then keeps the state from before it and flags the run as diverged);
+    unit: what it learns from, "agent" (one agent's transitions: obs (B, O)) or "row" (joint
+      rows: obs (B, N, O)); the replay samples B of them (``jaxddpg.replay``);
+    update(state, batch, weight, key, hyper) -> (state, metrics: dict of arrays, td_error (B,)):
+      weight is None (uniform replay) or the (B,) importance weights of prioritised replay,
+      which scale each sample's critic loss; td_error is the critic's error on each sample,
+      which prioritised replay makes its new priority. A metric must read NaN or Inf when the
+      update was not finite (the loop then keeps the state from before it and flags the run
+      as diverged);
     export(state) -> {"actor": variables, "critic": variables}, what a run saves;
     policy(actor variables, obs (..., N, O)) -> action (..., N, A), deterministic, for playing
       a saved run.
@@ -42,7 +47,7 @@ class Agent(NamedTuple):
     init: Callable[[jax.Array], Any]
     act: Callable
     update: Callable
-    sample: Callable
+    unit: str
     export: Callable[[Any], dict]
     policy: Callable
 
@@ -55,8 +60,8 @@ class AgentState:
     exploration: noise.Exploration
 
 
-def make_agent(spec: Spec, noise_kind: str, init_learner, update, policy, actor_of, export, sample) -> Agent:
-    """Assembles an Agent from a learner (init_learner(key), update(learner, batch, key, hyper),
+def make_agent(spec: Spec, noise_kind: str, init_learner, update, policy, actor_of, export, unit: str) -> Agent:
+    """Assembles an Agent from a learner (init_learner(key), update(learner, batch, weight, key, hyper),
     actor_of(learner) -> actor variables, export) and a policy: acting is the policy plus
     exploration noise, the same for every algorithm."""
 
@@ -70,11 +75,11 @@ def make_agent(spec: Spec, noise_kind: str, init_learner, update, policy, actor_
         action, e = noise.explore(state.exploration, action, first, key, hyper, noise_kind)
         return action, state.replace(exploration=e)
 
-    def learn(state, batch, key, hyper):
-        learner, metrics = update(state.learner, batch, key, hyper)
-        return state.replace(learner=learner), metrics
+    def learn(state, batch, weight, key, hyper):
+        learner, metrics, td_error = update(state.learner, batch, weight, key, hyper)
+        return state.replace(learner=learner), metrics, td_error
 
-    return Agent(init=init, act=act, update=learn, sample=sample, export=lambda s: export(s.learner), policy=policy)
+    return Agent(init=init, act=act, update=learn, unit=unit, export=lambda s: export(s.learner), policy=policy)
 
 
 # --- pieces shared by the actor-critic learners ----------------------------------------------
@@ -117,14 +122,16 @@ def _flag_nonfinite(loss, grad_norm):
     return jnp.where(jnp.isfinite(grad_norm), loss, jnp.nan)
 
 
-def regress_critic(critic, variables: dict, opt_state, inputs: tuple, y, hyper):
-    """One Adam step of a critic towards the TD target ``y`` on ``inputs``.
+def regress_critic(critic, variables: dict, opt_state, inputs: tuple, y, hyper, weight=None):
+    """One Adam step of a critic towards the TD target ``y`` on ``inputs``, each sample's
+    squared error scaled by ``weight`` (B,) when given (prioritised replay's importance weights).
 
-    Returns (variables, opt_state, loss, q)."""
+    Returns (variables, opt_state, loss, q), q (B,) from before the step (q - y: the TD error)."""
 
     def loss(params):
         q, new_vars = apply(critic, {**variables, "params": params}, *inputs, train=True)
-        return jnp.mean((q - y) ** 2), (q, new_vars)
+        err = (q - y) ** 2
+        return jnp.mean(err if weight is None else weight * err), (q, new_vars)
 
     (value, (q, new_vars)), grads = jax.value_and_grad(loss, has_aux=True)(variables["params"])
     grads, norm = clip_and_decay(grads, new_vars["params"], hyper)

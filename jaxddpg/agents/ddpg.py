@@ -43,14 +43,16 @@ def init_learner(key: jax.Array, c: Config, obs_size: int, action_size: int, cri
     return Learner(a_vars, c_vars, a_vars, c_vars, adam.init(a_vars["params"]), adam.init(c_vars["params"]))
 
 
-def update(learner: Learner, batch: replay.Transitions, hyper, c: Config, action_size: int):
+def update(learner: Learner, batch: replay.Transitions, hyper, c: Config, action_size: int, weight=None):
     """One critic then one actor update on single-agent transitions (obs (B, O)), then both
-    soft target updates. Returns (learner, metrics)."""
+    soft target updates; ``weight`` (B,) scales each sample's critic loss (None: 1).
+    Returns (learner, metrics, TD error (B,) of the critic before its step)."""
     actor, critic = networks(c, action_size)
     next_action, _ = apply(actor, learner.actor_target, batch.next_obs)
     next_q, _ = apply(critic, learner.critic_target, batch.next_obs, next_action)
     y = jax.lax.stop_gradient(td_target(batch.reward, batch.terminated, next_q, hyper.gamma))
-    c_vars, critic_opt, c_loss, q = regress_critic(critic, learner.critic, learner.critic_opt, (batch.obs, batch.action), y, hyper)
+    c_vars, critic_opt, c_loss, q = regress_critic(critic, learner.critic, learner.critic_opt, (batch.obs, batch.action), y, hyper,
+                                                   weight)
     q_of = lambda a: apply(critic, c_vars, batch.obs, a)[0]
     a_vars, actor_opt, a_loss = ascend_actor(actor, learner.actor, learner.actor_opt, batch.obs, q_of, hyper)
     new = Learner(
@@ -61,7 +63,7 @@ def update(learner: Learner, batch: replay.Transitions, hyper, c: Config, action
         actor_opt=actor_opt,
         critic_opt=critic_opt,
     )
-    return new, q_stats(c_loss, a_loss, q)
+    return new, q_stats(c_loss, a_loss, q), q - y
 
 
 def make(c: Config, spec: Spec) -> Agent:
@@ -69,9 +71,9 @@ def make(c: Config, spec: Spec) -> Agent:
     return make_agent(
         spec, c.noise,
         init_learner=lambda key: init_learner(key, c, spec.obs_size, spec.action_size),
-        update=lambda learner, batch, key, hyper: update(learner, batch, hyper, c, spec.action_size),
+        update=lambda learner, batch, weight, key, hyper: update(learner, batch, hyper, c, spec.action_size, weight),
         policy=lambda actor_vars, obs: apply(actor, actor_vars, obs)[0],
         actor_of=lambda learner: learner.actor,
         export=lambda learner: {"actor": learner.actor, "critic": learner.critic},
-        sample=replay.sample_agents,
+        unit="agent",
     )

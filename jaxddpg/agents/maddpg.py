@@ -3,7 +3,8 @@
 Agent i's actor acts on its own observation; its critic Q_i reads every agent's observation
 and action of the same env step (a joint replay row). The TD target takes the next actions
 from all agents' target actors; actor i ascends Q_i with its own action replaced by its
-policy's and the other agents' actions as stored.
+policy's and the other agents' actions as stored. With prioritised replay a row's error is
+the largest of the agents' critics' |TD error| on it.
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ def make(c: Config, spec: Spec) -> Agent:
         one = lambda k: ddpg.init_learner(k, c, obs_size, action_size, critic_inputs=(n * obs_size, n * action_size))
         return jax.vmap(one)(jax.random.split(key, n))
 
-    def update(learner: ddpg.Learner, batch: replay.Transitions, key, hyper):
+    def update(learner: ddpg.Learner, batch: replay.Transitions, weight, key, hyper):
         joint = lambda x: x.reshape(x.shape[0], -1)  # (B, N, k) -> (B, N * k)
         obs, next_obs = joint(batch.obs), joint(batch.next_obs)
         next_action = joint(policy(learner.actor_target, batch.next_obs))
@@ -34,7 +35,8 @@ def make(c: Config, spec: Spec) -> Agent:
         def one(i, l: ddpg.Learner):
             next_q, _ = apply(critic, l.critic_target, next_obs, next_action)
             y = jax.lax.stop_gradient(td_target(batch.reward[:, i], batch.terminated, next_q, hyper.gamma))
-            c_vars, critic_opt, c_loss, q = regress_critic(critic, l.critic, l.critic_opt, (obs, joint(batch.action)), y, hyper)
+            c_vars, critic_opt, c_loss, q = regress_critic(critic, l.critic, l.critic_opt, (obs, joint(batch.action)), y, hyper,
+                                                           weight)
             mine = (jnp.arange(n) == i)[None, :, None]
 
             def q_of(a):  # a: (B, A), agent i's action from its current policy
@@ -44,9 +46,10 @@ def make(c: Config, spec: Spec) -> Agent:
             new = ddpg.Learner(actor=a_vars, critic=c_vars, actor_target=soft_update(l.actor_target, a_vars, hyper.tau),
                                critic_target=soft_update(l.critic_target, c_vars, hyper.tau), actor_opt=actor_opt,
                                critic_opt=critic_opt)
-            return new, q_stats(c_loss, a_loss, q)
+            return new, q_stats(c_loss, a_loss, q), q - y
 
-        return each(one, jnp.arange(n), learner)
+        learner, metrics, td_error = each(one, jnp.arange(n), learner)
+        return learner, metrics, jnp.max(jnp.abs(td_error), axis=0)
 
     return make_agent(spec, c.noise, init_learner, update, policy=policy, actor_of=lambda l: l.actor,
-                      export=lambda l: {"actor": l.actor, "critic": l.critic}, sample=replay.sample)
+                      export=lambda l: {"actor": l.actor, "critic": l.critic}, unit="row")

@@ -1,6 +1,9 @@
 """TD3 (Fujimoto et al. 2018), shared like ``ddpg``: DDPG plus twin critics whose minimum
 makes the TD target, target policy smoothing (clipped Gaussian noise on the target action),
 and actor and target updates delayed to every ``policy_delay``-th critic update.
+
+With prioritised replay a sample's error is the larger of the twin critics' |Q_k - y|, as in
+Fujimoto et al. 2020 (LAP): a transition either critic fits badly is replayed more.
 """
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ def make(c: Config, spec: Spec) -> Agent:
         nets = one.replace(critic=twins.critic, critic_target=twins.critic, critic_opt=twins.critic_opt)
         return Learner(nets=nets, updates=jnp.int32(0))
 
-    def update(learner: Learner, batch: replay.Transitions, key, hyper):
+    def update(learner: Learner, batch: replay.Transitions, weight, key, hyper):
         l = learner.nets
         next_action, _ = apply(actor, l.actor_target, batch.next_obs)
         smooth = jnp.clip(hyper.target_noise * jax.random.normal(key, next_action.shape), -hyper.target_noise_clip,
@@ -41,7 +44,7 @@ def make(c: Config, spec: Spec) -> Agent:
         next_action = jnp.clip(next_action + smooth, -1.0, 1.0)
         next_q = each(lambda v: apply(critic, v, batch.next_obs, next_action)[0], l.critic_target).min(0)
         y = jax.lax.stop_gradient(td_target(batch.reward, batch.terminated, next_q, hyper.gamma))
-        regress = lambda v, opt: regress_critic(critic, v, opt, (batch.obs, batch.action), y, hyper)
+        regress = lambda v, opt: regress_critic(critic, v, opt, (batch.obs, batch.action), y, hyper, weight)
         c_vars, critic_opt, c_loss, q = each(regress, l.critic, l.critic_opt)
 
         def actor_and_targets(_):
@@ -58,8 +61,9 @@ def make(c: Config, spec: Spec) -> Agent:
         a_vars, actor_opt, actor_target, critic_target, a_loss = jax.lax.cond(delayed, actor_and_targets, hold, None)
         nets = ddpg.Learner(actor=a_vars, critic=c_vars, actor_target=actor_target, critic_target=critic_target,
                             actor_opt=actor_opt, critic_opt=critic_opt)
-        return Learner(nets=nets, updates=learner.updates + 1), q_stats(jnp.mean(c_loss), a_loss, q[0])
+        td_error = jnp.max(jnp.abs(q - y), axis=0)
+        return Learner(nets=nets, updates=learner.updates + 1), q_stats(jnp.mean(c_loss), a_loss, q[0]), td_error
 
     return make_agent(spec, c.noise, init_learner, update, policy=lambda v, obs: apply(actor, v, obs)[0],
                       actor_of=lambda l: l.nets.actor, export=lambda l: {"actor": l.nets.actor, "critic": l.nets.critic},
-                      sample=replay.sample_agents)
+                      unit="agent")
