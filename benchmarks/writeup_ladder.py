@@ -55,8 +55,9 @@ def rows() -> list[tuple[str, dict]]:
     for name, fields in FACTORS.items():
         for f in fields:
             walked.pop(f, None)
-        out.append((f"+ default {name}" if walked else f"+ default {name} = defaults", dict(walked)))
-    for name, fields in FACTORS.items():
+        label = {"noise": "+ default noise (= defaults, write-up warm-up)", "warm-up": "+ default warm-up (= defaults)"}
+        out.append((label.get(name, f"+ default {name}"), dict(walked)))
+    for name, fields in list(FACTORS.items())[:-1]:  # the write-up's warm-up alone is the walk's last-but-one row
         out.append((f"defaults, write-up {name}", {f: W[f] for f in fields}))
     out.append(("defaults without batch norm", {"norm": "none"}))
     out.append(("write-up + author's tau schedule", writeup | SCHEDULE))
@@ -88,8 +89,9 @@ def main() -> None:
         r = run(config, keys[order], jax.tree.map(lambda x: x[order], hyper), stop_when_solved=True, progress=True)
         task = task_of(config)
         for j, i in enumerate(order):
-            summary = r.summary_of(j, task)[0]
-            results.setdefault(members[i // args.seeds], []).append({"seed": int(i % args.seeds), **summary})
+            summary, diverged = r.summary_of(j, task)[0], int(r.diverged_step[j])
+            results.setdefault(members[i // args.seeds], []).append(
+                {"seed": int(i % args.seeds), **summary, "diverged_step": diverged if diverged >= 0 else None})
     out, table_rows = [], []
     fmt = lambda v: "-" if v is None else f"{v:.0f}"
     for i, (label, changes) in enumerate(ladder):
