@@ -18,6 +18,8 @@ from jaxddpg.episodes import episodes
 from jaxddpg.runner import _Program, run
 
 ALGORITHMS = list(AGENTS)
+# the guarantees hold for every algorithm, and with prioritised replay for each kind of unit
+LEARNERS = [(a, "uniform") for a in ALGORITHMS] + [("ddpg", "prioritized"), ("maddpg", "prioritized")]
 TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none",
               eval_episodes=0)  # the greedy evaluation has its own tests (test_trainer.py)
 SPEC = Spec(num_agents=2, obs_size=24, action_size=2, num_envs=3)
@@ -173,9 +175,9 @@ def test_a_toy_agent_trains_in_the_unchanged_loop():
     assert int(carry.episodes) > 10 and int(carry.replay.size) == 2 * c.total_steps
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
-def test_same_seed_same_numbers_and_chunks_equal_one_long_scan(algorithm):
-    c = TINY.replace(algorithm=algorithm)
+@pytest.mark.parametrize("algorithm, replay_kind", LEARNERS)
+def test_same_seed_same_numbers_and_chunks_equal_one_long_scan(algorithm, replay_kind):
+    c = TINY.replace(algorithm=algorithm, replay=replay_kind)
     keys = jax.random.split(jax.random.PRNGKey(11), 2)
     a = run(c, keys, progress=False, stop_when_solved=False)  # 3 chunks of 100 steps
     b = run(c, keys, progress=False, stop_when_solved=False)
@@ -188,9 +190,9 @@ def test_same_seed_same_numbers_and_chunks_equal_one_long_scan(algorithm):
     assert len(_Program.get(c, runs_sharding(2)[0], 1)._compiled) == 2  # one program per chunk length, none retraced
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
-def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, tmp_path):
-    c = TINY.replace(algorithm=algorithm)
+@pytest.mark.parametrize("algorithm, replay_kind", LEARNERS)
+def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, replay_kind, tmp_path):
+    c = TINY.replace(algorithm=algorithm, replay=replay_kind)
     keys = jax.random.split(jax.random.PRNGKey(4), 2)
     whole = run(c, keys, progress=False, stop_when_solved=False)
 
@@ -205,6 +207,7 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, tmp_p
     assert resumed.resumed_from == 200
     chex.assert_trees_all_equal(resumed.log, whole.log)
     chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.agent), jax.tree.map(np.asarray, whole.carry.agent))
+    chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.replay), jax.tree.map(np.asarray, whole.carry.replay))
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)

@@ -100,20 +100,20 @@ SHARDED = textwrap.dedent("""
     from jaxddpg.runner import run
     assert jax.device_count() == int(sys.argv[1])
     out = {}
-    for algorithm in AGENTS:
+    for algorithm, replay in [(a, "uniform") for a in AGENTS] + [("td3", "prioritized")]:
         c = Config(algorithm=algorithm, total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64,
-                   hidden=(16, 16), chunk_steps=150, norm="none")
+                   hidden=(16, 16), chunk_steps=150, norm="none", replay=replay)
         r = run(c, jax.random.split(jax.random.PRNGKey(5), 3), progress=False)
-        out |= {f"{algorithm}/critic_loss": r.log.metrics["critic_loss"], f"{algorithm}/score": r.log.score,
-                f"{algorithm}/greedy": r.greedy_score,
-                f"{algorithm}/done": r.log.done, f"{algorithm}/kernel": np.asarray(build(c).agent.export(r.carry.agent)["actor"]["params"]["Dense_0"]["kernel"])}
+        name = algorithm if replay == "uniform" else f"{algorithm}-{replay}"
+        out |= {f"{name}/critic_loss": r.log.metrics["critic_loss"], f"{name}/score": r.log.score, f"{name}/greedy": r.greedy_score,
+                f"{name}/done": r.log.done, f"{name}/kernel": np.asarray(build(c).agent.export(r.carry.agent)["actor"]["params"]["Dense_0"]["kernel"])}
     np.savez(sys.argv[2], **out)
 """)
 
 
 def test_a_sharded_run_set_equals_the_unsharded_one(tmp_path):
     """3 runs over 4 devices (padded to 4, one per device) against the same 3 runs on 1 device,
-    for every algorithm."""
+    for every algorithm, and with prioritised replay."""
     procs = {}
     for devices in (4, 1):  # both at once: each compiles its own programs
         env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
@@ -126,7 +126,7 @@ def test_a_sharded_run_set_equals_the_unsharded_one(tmp_path):
         with np.load(tmp_path / f"d{devices}.npz") as z:
             results[devices] = {k: z[k] for k in z.files}
     assert results[4]["ddpg/critic_loss"].shape == (3, 300) and results[4]["maddpg/critic_loss"].shape == (3, 300, 2)
-    assert len(results[1]) == 4 * 5
+    assert len(results[1]) == 5 * 5
     for k in results[1]:
         np.testing.assert_array_equal(results[4][k], results[1][k], err_msg=k)
         if k.endswith("kernel"):

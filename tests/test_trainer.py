@@ -207,6 +207,33 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
     assert (out / "match.gif").read_bytes()[:6] == b"GIF89a"
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert evaluation["episodes"] == 4 and evaluation["algorithm"] == algorithm
+    _the_exported_policy_runs_without_jaxddpg(out)
+
+
+EXPORTED = """
+import sys, jax, numpy as np
+policy = jax.export.deserialize(bytearray(open(sys.argv[1], "rb").read()))
+np.save(sys.argv[3], np.asarray(policy.call(np.load(sys.argv[2]))))
+assert not any(m == "jaxddpg" or m.startswith(("jaxddpg.", "envs")) for m in sys.modules), "imported jaxddpg"
+"""
+
+
+def _the_exported_policy_runs_without_jaxddpg(run_dir):
+    from jaxddpg.evaluate import load_policy
+    from jaxddpg.loop import build
+
+    done = subprocess.run([sys.executable, "-m", "jaxddpg.export", "--run", str(run_dir)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    again = subprocess.run([sys.executable, "-m", "jaxddpg.export", "--run", str(run_dir)], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 2 and "--force" in again.stderr  # not overwritten
+    obs = np.random.default_rng(0).normal(size=(7, 2, 24)).astype(np.float32)
+    np.save(run_dir / "obs.npy", obs)
+    loaded = subprocess.run([sys.executable, "-c", EXPORTED, str(run_dir / "policy.jax"), str(run_dir / "obs.npy"),
+                             str(run_dir / "actions.npy")], capture_output=True, text=True, timeout=300, cwd=run_dir)
+    assert loaded.returncode == 0, loaded.stderr
+    config, actor = load_policy(run_dir)
+    expected = build(config).agent.policy(actor, jnp.asarray(obs))
+    np.testing.assert_allclose(np.load(run_dir / "actions.npy"), expected, rtol=1e-5, atol=1e-6)
 
 
 def test_a_run_stops_right_after_the_step_that_solves_and_one_program_serves_every_budget(monkeypatch):
