@@ -16,6 +16,7 @@ import dataclasses
 from functools import cache
 from typing import Any, Callable, NamedTuple
 
+import chex
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -176,6 +177,7 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             b = buf.replace(priorities=pri)
             index, weight = replay.draw(b, k, c.batch_size, beta)
             s, metrics, td_error = agent.update(s, replay.gather(b, index), weight, jax.random.fold_in(k, 1), hyper)
+            chex.assert_shape(td_error, (c.batch_size,), custom_message="Agent.update's td_error: one per sampled unit")
             if prioritized:
                 pri = replay.reprioritise(b, index, td_error, hyper.per_alpha, hyper.per_eps).priorities
             return (s, pri), metrics
@@ -197,6 +199,8 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
         state = carry.env_state
         first = state.info["steps"] == 0
         policy, agent_state = agent.act(carry.agent, state.obs, first, k_noise, hyper, True)
+        chex.assert_shape(policy, (c.num_envs, spec.num_agents, spec.action_size),
+                          custom_message="Agent.act's actions: (envs, agents, action_size)")
         # Warm-up: uniform random actions fill the buffer before the first update.
         uniform = jax.random.uniform(k_random, policy.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(carry.step < c.learning_starts, uniform, policy)

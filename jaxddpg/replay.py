@@ -14,6 +14,7 @@ proportional variant: ``jaxddpg.sumtree`` holds ``p ** alpha`` per unit).
 """
 from __future__ import annotations
 
+import chex
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -83,6 +84,8 @@ def init(capacity: int, agents: int, obs_size: int, action_size: int, unit: str 
 def add(replay: Replay, batch: Transitions) -> Replay:
     """Writes K rows at the next K slots, wrapping around; K must be <= capacity."""
     k = batch.terminated.shape[0]
+    chex.assert_tree_shape_prefix(batch, (k,), custom_message="replay.add: every field needs the same rows")
+    chex.assert_equal_shape_suffix([batch.obs, replay.data.obs], 2, custom_message="replay.add: obs (rows, agents, obs_size)")
     if k > replay.capacity:
         raise ValueError(f"cannot add {k} rows to a buffer of capacity {replay.capacity}")
     idx = (replay.insert + jnp.arange(k)) % replay.capacity

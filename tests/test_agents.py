@@ -175,6 +175,17 @@ def test_a_toy_agent_trains_in_the_unchanged_loop():
     assert int(carry.episodes) > 10 and int(carry.replay.size) == 2 * c.total_steps
 
 
+def test_a_plug_in_agent_of_the_wrong_shapes_is_named_at_trace_time():
+    spec = Spec(2, 24, 2, 2)
+    good = _toy_agent(spec)
+    flat = good._replace(act=lambda s, obs, first, key, hyper, explore: (obs[..., 0], s))  # drops the action axis
+    with pytest.raises(AssertionError, match="Agent.act's actions"):
+        jax.eval_shape(make_train(TINY.replace(num_envs=2), agent=flat), jax.random.PRNGKey(0))
+    wrong_td = good._replace(update=lambda s, b, w, k, h: (*good.update(s, b, w, k, h)[:2], jnp.zeros(3)))
+    with pytest.raises(AssertionError, match="td_error"):
+        jax.eval_shape(make_train(TINY.replace(num_envs=2), agent=wrong_td), jax.random.PRNGKey(0))
+
+
 @pytest.mark.parametrize("algorithm, replay_kind", LEARNERS)
 def test_same_seed_same_numbers_and_chunks_equal_one_long_scan(algorithm, replay_kind):
     c = TINY.replace(algorithm=algorithm, replay=replay_kind)
