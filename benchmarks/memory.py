@@ -44,7 +44,7 @@ def main() -> None:
     config = Config(total_steps=args.steps, chunk_steps=args.chunk)
     samples = []
     r = run(config, jax.random.split(jax.random.PRNGKey(0), args.runs), progress=False, stop_when_solved=False,
-            on_chunk=lambda steps, _: samples.append((steps, rss_mib())))
+            on_chunk=lambda chunk: samples.append((chunk.steps_done, rss_mib())))
     log_bytes_per_step = sum(x.nbytes for x in jax.tree.leaves(r.log)) / r.env_steps
     first, last = samples[0][1], samples[-1][1]
     expected_logs = log_bytes_per_step * (samples[-1][0] - samples[0][0]) / 2**20

@@ -146,6 +146,21 @@ def _log_from_arrays(arrays: dict[str, np.ndarray]) -> tuple[StepLog, list]:
     return StepLog(**{k: arrays[k] for k in StepLog._fields if k != "metrics"}, metrics=metrics), evals
 
 
+class ChunkReport(NamedTuple):
+    """What ``run``'s ``on_chunk`` callback receives after each chunk: env steps done so far;
+    the state (runs on the devices); this chunk's log (host numpy, (runs, steps, ...)); the
+    greedy evaluation after it ((runs,) scores and env steps); each run's env steps in this
+    chunk and the chunk's wall-clock seconds; the runs' traced hyperparameters (runs,)."""
+
+    steps_done: int
+    carry: Carry
+    log: StepLog
+    greedy: tuple[np.ndarray, np.ndarray]
+    stepped: np.ndarray
+    seconds: float
+    hyper: object
+
+
 class _Placement(NamedTuple):
     """A run set laid out on the devices: its compiled program, keys, hyperparameters and
     limits (each run's last env step, and whether it stops once solved)."""
@@ -208,7 +223,7 @@ def run(
     checkpoint_every: int = 1,
     resume: bool = False,
     vmap_width: int | None | str = "auto",
-    on_chunk: Callable[[int, Carry], None] | None = None,
+    on_chunk: Callable[[ChunkReport], None] | None = None,
 ) -> RunResult:
     """Trains ``len(keys)`` independent runs (vmapped, sharded over devices), chunk by chunk.
 
@@ -223,7 +238,7 @@ def run(
     after another (``lax.map``). None vmaps them all (GPUs); 1 runs them one by one, which
     on CPU is as fast and gives every run the same numbers whatever the device layout
     ("auto": 1 on CPU, None elsewhere).
-    on_chunk: called as ``on_chunk(env_steps_done, carry)`` after every chunk (logging, probes).
+    on_chunk: called with a ``ChunkReport`` after every chunk (tracking, probes).
     """
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
@@ -283,11 +298,12 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                 solved=f"{int((to_host(carry.solved_episode)[:runs] >= 0).sum())}/{runs}",
                 steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
             )
-            chunk_start = now
+            seconds, chunk_start = now - chunk_start, now
             if checkpoint is not None and chunks_run % checkpoint_every == 0:
                 _save(p, state, checkpoint)
             if on_chunk is not None:
-                on_chunk(state.steps_done, carry)
+                hyper = jax.tree.map(lambda x: to_host(x)[:runs], p.hyper)
+                on_chunk(ChunkReport(state.steps_done, carry, log, evaluation, stepped, seconds, hyper))
     except KeyboardInterrupt:
         if checkpoint is not None:
             _save(p, state, checkpoint)

@@ -27,7 +27,7 @@ import numpy as np
 import tyro
 from jax.experimental import multihost_utils
 
-from jaxddpg import artifacts, compile_cache, report
+from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count
 from jaxddpg.devices import use_cpu_cores
@@ -92,6 +92,9 @@ class Args:
     compile_cache: bool = True
     """Keep compiled programs in a disk cache (``$JAXDDPG_CACHE_DIR``, default
     ~/.cache/jaxddpg/xla), so running the same config again skips compiling."""
+    track: Literal["tensorboard", "wandb"] | None = None
+    """Log every chunk's scalars of every run to TensorBoard (under --out/tensorboard) or W&B
+    (offline unless WANDB_MODE says otherwise), tagged by setting and seed."""
     coordinator: str | None = None
     """host:port of process 0, to run one sweep over several hosts (jax.distributed)."""
     num_processes: int = 1
@@ -131,7 +134,7 @@ def _groups(spec: dict) -> list[Group]:
     return expand(grid, base)
 
 
-def _run_group(g: Group, spec: dict, out: Path, args: Args) -> dict:
+def _run_group(g: Group, spec: dict, out: Path, args: Args, tracker=None) -> dict:
     """Trains one group (or resumes it) and returns its per-run results (saved to groups/)."""
     seeds = spec["seeds"]
     done_file = out / "groups" / f"g{g.index}.npz"
@@ -144,8 +147,11 @@ def _run_group(g: Group, spec: dict, out: Path, args: Args) -> dict:
     keys, hyper = runs_of(g, seeds)
     label = ", ".join(f"{k}={v}" for k, v in rows_format(g.static).items()) or "default"
     print(f"group {g.index + 1}: {label}: {len(g.settings)} setting(s) x {seeds} seeds = {len(keys)} runs")
+    names = [", ".join(f"{k}={v}" for k, v in rows_format(g.static | s).items()) or "default" for s in g.settings]
+    on_chunk = tracker.runs([f"{n}/seed{i}" for n in names for i in range(seeds)]) if tracker else None
     result = run(g.config, keys, hyper, stop_when_solved=spec["stop_when_solved"], progress=args.progress,
-                 checkpoint=out / "groups" / f"g{g.index}.ckpt.npz", checkpoint_every=args.checkpoint_every, resume=True)
+                 checkpoint=out / "groups" / f"g{g.index}.ckpt.npz", checkpoint_every=args.checkpoint_every, resume=True,
+                 on_chunk=on_chunk)
     rows, scores = [], []
     task = task_of(g.config)
     diverged = result.diverged_step
@@ -230,10 +236,15 @@ def sweep(args: Args) -> list[dict]:
     print(f"jaxddpg.sweep{' (resumed)' if resumed else ''}: {runs} runs in {len(groups)} compiled group(s), "
           f"{spec['base']['total_steps']:,} env steps each, on {jax.device_count()} {jax.devices()[0].platform} device(s) -> {out}")
     rows, scores = [], []
-    for g in groups:
-        r = _run_group(g, spec, Path(out), args)
-        rows += r["rows"]
-        scores += r["scores"]
+    tracker = tracking.make(args.track, Path(out), spec) if jax.process_index() == 0 else None
+    try:
+        for g in groups:
+            r = _run_group(g, spec, Path(out), args, tracker)
+            rows += r["rows"]
+            scores += r["scores"]
+    finally:
+        if tracker is not None:
+            tracker.close()
     swept = [k for k, values in spec["grid"].items() if len(values) > 1]  # single values just set the config
     table = report.aggregate(rows, swept)
     if jax.process_index() == 0:
@@ -284,7 +295,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         use_cpu_cores()
     try:
         return sweep(args)
-    except (ValueError, FileExistsError, FileNotFoundError, MemoryError, ckpt.CheckpointError) as e:
+    except (ValueError, FileExistsError, FileNotFoundError, MemoryError, ImportError, ckpt.CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     except KeyboardInterrupt:

@@ -18,7 +18,7 @@ from pathlib import Path
 import jax
 import tyro
 
-from jaxddpg import artifacts, compile_cache, report
+from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import PRESETS, Config, check_count
 from jaxddpg.devices import use_cpu_cores
@@ -55,6 +55,9 @@ class Args:
     compile_cache: bool = True
     """Keep compiled programs in a disk cache (``$JAXDDPG_CACHE_DIR``, default
     ~/.cache/jaxddpg/xla), so running the same config again skips compiling."""
+    track: Literal["tensorboard", "wandb"] | None = None
+    """Log every chunk's scalars to TensorBoard (under --out/tensorboard) or W&B (offline
+    unless WANDB_MODE says otherwise)."""
 
 
 def _start(args: Args) -> tuple[Config, int, Path]:
@@ -127,14 +130,20 @@ def main(argv: list[str] | None = None) -> dict:
           f"replay {replay_bytes(c) / 2**20:,.0f} MiB, on {jax.devices()[0].platform} -> {out}")
     checkpoint = out / CHECKPOINT
     age = _process_age()
+    tracker = None
     try:
+        tracker = tracking.make(args.track, out, {"seed": seed, "preset": args.preset, **artifacts.config_dict(c)})
         result = run(c, jax.random.PRNGKey(seed)[None], stop_when_solved=not args.full_budget, progress=args.progress,
-                     checkpoint=checkpoint, checkpoint_every=args.checkpoint_every, resume=args.resume is not None)
-    except (ckpt.CheckpointError, MemoryError) as e:
+                     checkpoint=checkpoint, checkpoint_every=args.checkpoint_every, resume=args.resume is not None,
+                     on_chunk=tracker.runs([""]) if tracker else None)
+    except (ckpt.CheckpointError, MemoryError, ImportError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     except KeyboardInterrupt:
         raise SystemExit(130)
+    finally:
+        if tracker is not None:
+            tracker.close()
     run_summary, scores, lengths = result.summary_of(0, task)
     diverged = int(result.diverged_step[0])
     summary = {"seed": seed, "algorithm": c.algorithm, "env": c.env, "preset": args.preset, **run_summary, "replay_bytes": replay_bytes(c),

@@ -207,8 +207,8 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, repla
     keys = jax.random.split(jax.random.PRNGKey(4), 2)
     whole = run(c, keys, progress=False, stop_when_solved=False)
 
-    def stop_after_two(steps, carry):
-        if steps == 200:
+    def stop_after_two(chunk):
+        if chunk.steps_done == 200:
             raise KeyboardInterrupt
 
     path = tmp_path / "ckpt.npz"
