@@ -111,8 +111,14 @@ def draw(replay: Replay, key: jax.Array, batch_size: int, beta=None) -> tuple[ja
     tree = replay.priorities.tree
     index = sumtree.sample(tree, key, batch_size)
     share = sumtree.get(tree, index) / sumtree.total(tree)
-    weight = (filled * share) ** -beta
+    weight = _power(filled * share, -beta)
     return index, weight / jnp.max(weight)
+
+
+def _power(x, exponent):
+    """x ** exponent (x > 0) as exp(exponent * log x), which XLA:CPU evaluates the same
+    whatever the device layout (a traced-exponent ``pow`` it does not)."""
+    return jnp.exp(exponent * jnp.log(x))
 
 
 def gather(replay: Replay, index: jax.Array) -> Transitions:
@@ -130,7 +136,7 @@ def reprioritise(replay: Replay, index: jax.Array, td_error: jax.Array, alpha, e
     """Sets the priorities of units ``index`` to ``(|td_error| + eps) ** alpha``, after the
     update that sampled them. A non-finite error (an update that diverged: the run stops
     learning) leaves the unit at the largest priority rather than poisoning the tree."""
-    p = (jnp.abs(td_error) + eps) ** alpha
+    p = _power(jnp.abs(td_error) + eps, alpha)
     p = jnp.where(jnp.isfinite(p), p, replay.priorities.top)
     tree = sumtree.write(replay.priorities.tree, index, p)
     return replay.replace(priorities=Priorities(tree=tree, top=jnp.maximum(replay.priorities.top, jnp.max(p))))
