@@ -205,11 +205,11 @@ def plot_survival(path: Path, labels: list[str], runs_by_label: dict[str, list[d
     for i, label in enumerate(labels):
         runs = runs_by_label[label]
         km = survival_of(runs)
-        color = f"C{i % 10}"
+        color, style = f"C{i % 10}", ("-", "--", ":")[i // 10 % 3]
         x = np.concatenate([[0.0], km.times])
         step = lambda y: np.concatenate([[0.0], 1.0 - y])
         median = "-" if km.median is None else f"{km.median:.0f}"
-        ax.step(x, step(km.unsolved), where="post", color=color, lw=1.5,
+        ax.step(x, step(km.unsolved), where="post", color=color, ls=style, lw=1.5,
                 label=f"{label}: {sum(r['solved_episode'] is not None for r in runs)}/{len(runs)} solved, median {median}")
         ax.fill_between(x, step(km.high), step(km.low), step="post", color=color, alpha=0.15)
         censored = [r["episodes"] for r in runs if r["solved_episode"] is None]
@@ -217,6 +217,9 @@ def plot_survival(path: Path, labels: list[str], runs_by_label: dict[str, list[d
             at = np.searchsorted(km.times, censored, side="right") - 1
             ax.plot(censored, 1.0 - km.unsolved[at], "|", color=color, ms=10)
     ax.axhline(0.5, color="0.6", lw=0.7, ls=":")
+    solved = [r["solved_episode"] for runs in runs_by_label.values() for r in runs if r["solved_episode"] is not None]
+    if solved:  # unsolved runs may run far longer (short episodes): show where the solving happens
+        ax.set_xlim(0, 1.15 * max(solved))
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("episode")
     ax.set_ylabel("share of runs solved (Kaplan-Meier)")

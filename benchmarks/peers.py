@@ -1,0 +1,151 @@
+"""What a user who picks another library gets on the same JAX Tennis, beside jaxddpg.
+
+Peers: Brax's own PPO and SAC (``brax.training.agents``) through the joint Brax view
+(``envs.adapters.brax.TennisJoint``: obs 48, action 4, the summed reward, 1000-step
+episodes), near their defaults; and jaxddpg's ``--preset fast`` and default, on the same
+seeds. Each learner gets an env-step budget (``--steps name=N``) and reports wall-clock
+seconds, compile included, on this machine.
+
+Each peer is scored as jaxddpg scores itself: a greedy (noise-free) evaluation plays 100
+fresh serves of the Tennis env under the Udacity rule (max over the rackets) at each of the
+peer's evaluations; "solved" is a greedy 100-episode average >= 0.5. (Brax does not expose its
+training episodes, so episodes to solve are jaxddpg's only.) PPO's parameters reach the
+evaluation through its ``policy_params_fn``; SAC has no such hook, so it is evaluated once,
+at the end.
+
+No JaxMARL IPPO or MAPPO runs here: JaxMARL ships them as scripts in its repository, not in
+the pip package, so none is installable. Writes benchmarks/results/peers.json.
+
+    python -m benchmarks.peers [--seeds 2] [--steps ppo=3000000 sac=200000 jaxddpg-fast=20000 jaxddpg=60000]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+from jaxddpg import compile_cache
+from jaxddpg.devices import use_cpu_cores
+
+use_cpu_cores()
+compile_cache.enable()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from benchmarks.common import count, table, write  # noqa: E402
+from envs.adapters.brax import TennisJoint, device_put_replicated_shim  # noqa: E402
+from envs.registry import ENVS  # noqa: E402
+from envs.tennis import Tennis  # noqa: E402
+from jaxddpg import greedy  # noqa: E402
+from jaxddpg.config import FAST, Config  # noqa: E402
+from jaxddpg.loop import task_of  # noqa: E402
+from jaxddpg.runner import run  # noqa: E402
+
+TASK = ENVS["tennis"].task
+BUDGETS = {"ppo": 3_000_000, "sac": 200_000, "jaxddpg-fast": 20_000, "jaxddpg": 60_000}
+EPISODES = 100
+PPO = dict(episode_length=1000, num_envs=128, batch_size=256, num_minibatches=8, unroll_length=20, num_updates_per_batch=4,
+           learning_rate=3e-4, entropy_cost=1e-3, discounting=0.99, normalize_observations=True, reward_scaling=10.0,
+           num_eval_envs=32)
+SAC = dict(episode_length=1000, num_envs=32, batch_size=256, learning_rate=6e-4, discounting=0.99, normalize_observations=True,
+           reward_scaling=10.0, grad_updates_per_step=8, min_replay_size=4096, max_replay_size=500_000, num_eval_envs=32)
+
+
+_SCORERS: dict = {}
+
+
+def greedy_score(make_policy, params, key) -> float:
+    """The Udacity score of the joint policy, averaged over ``EPISODES`` fresh serves (one
+    compiled evaluation per policy factory)."""
+    if id(make_policy) not in _SCORERS:
+        def score(params, keys):
+            inference = make_policy(params, deterministic=True)
+            policy = lambda obs: inference(obs.reshape(obs.shape[0], -1), keys[0])[0].reshape(obs.shape[0], 2, -1)
+            return jnp.mean(greedy.play(Tennis(), TASK, policy, keys)[0])
+
+        _SCORERS[id(make_policy)] = jax.jit(score)
+    return float(_SCORERS[id(make_policy)](params, jax.random.split(key, EPISODES)))
+
+
+def brax_peer(name: str, seed: int, budget: int) -> dict:
+    from brax.training.agents.ppo import train as ppo
+    from brax.training.agents.sac import train as sac
+
+    start, timeline = time.perf_counter(), []
+    key = jax.random.PRNGKey(10_000 + seed)
+
+    def progress(steps, metrics):
+        timeline.append({"env_steps": int(steps), "seconds": round(time.perf_counter() - start, 2),
+                         "eval_episode_reward": float(metrics.get("eval/episode_reward", np.nan))})
+
+    def params_fn(steps, make_policy, params):  # PPO only: a greedy Udacity evaluation at each of its evaluations
+        timeline.append({"env_steps": int(steps), "seconds": round(time.perf_counter() - start, 2),
+                         "greedy_score": greedy_score(make_policy, params, key)})
+
+    with device_put_replicated_shim():
+        if name == "ppo":
+            make_policy, params, _ = ppo.train(environment=TennisJoint(), num_timesteps=budget, num_evals=12, seed=seed,
+                                               progress_fn=progress, policy_params_fn=params_fn, **PPO)
+        else:
+            make_policy, params, _ = sac.train(environment=TennisJoint(), num_timesteps=budget, num_evals=6, seed=seed,
+                                               progress_fn=progress, **SAC)
+            timeline.append({"env_steps": budget, "seconds": round(time.perf_counter() - start, 2),
+                             "greedy_score": greedy_score(make_policy, params, key)})
+    return {"seed": seed, "wall_seconds": round(time.perf_counter() - start, 2), "timeline": timeline}
+
+
+def jaxddpg_peer(preset: str, seed: int, budget: int) -> dict:
+    """budget: env steps of the run (each steps every one of its envs)."""
+    c = Config(**(FAST if preset == "fast" else {})).replace(total_steps=budget, eval_episodes=EPISODES)
+    start = time.perf_counter()
+    r = run(c, jax.random.PRNGKey(seed)[None], progress=False, stop_when_solved=False)
+    summary = r.summary_of(0, task_of(c))[0]
+    timeline = [{"env_steps": int(s), "seconds": round(float(r.seconds_at(int(s))), 2), "greedy_score": float(g)}
+                for g, s in zip(r.greedy_score[0], r.greedy_step[0])]
+    return {"seed": seed, "wall_seconds": round(time.perf_counter() - start, 2), "timeline": timeline, "summary": summary}
+
+
+def first(timeline, mark: float):
+    hit = [t for t in timeline if t.get("greedy_score", -1) >= mark]
+    return hit[0] if hit else None
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=count, default=2)
+    parser.add_argument("--steps", nargs="+", default=[], metavar="NAME=N", help="env-step budgets, e.g. ppo=3000000")
+    parser.add_argument("--peers", nargs="+", default=list(BUDGETS), choices=list(BUDGETS))
+    args = parser.parse_args()
+    budgets = dict(BUDGETS)
+    for item in args.steps:
+        name, _, n = item.partition("=")
+        if name not in BUDGETS or not n.isdigit() or int(n) < 1:
+            parser.error(f"--steps {item!r}: expected NAME=N with NAME one of {list(BUDGETS)} and N >= 1")
+        budgets[name] = int(n)
+    results, rows = {}, []
+    for peer in args.peers:
+        runs = []
+        for seed in range(args.seeds):
+            if peer.startswith("jaxddpg"):
+                runs.append(jaxddpg_peer("fast" if peer.endswith("fast") else "default", seed, budgets[peer]))
+            else:
+                runs.append(brax_peer(peer, seed, budgets[peer]))
+            print(peer, seed, runs[-1]["timeline"][-1], flush=True)
+        results[peer] = runs
+        fmt = lambda xs: ", ".join("-" if x is None else f"{x:.0f}" for x in xs)
+        best = [max((t.get("greedy_score", -1) for t in r["timeline"]), default=None) for r in runs]
+        rows.append([peer, f"{sum(first(r['timeline'], 0.5) is not None for r in runs)}/{len(runs)}",
+                     fmt([(first(r["timeline"], 0.5) or {}).get("seconds") for r in runs]),
+                     fmt([(first(r["timeline"], 2.0) or {}).get("seconds") for r in runs]),
+                     ", ".join(f"{b:.2f}" for b in best),
+                     fmt([r.get("summary", {}).get("solved_episode") for r in runs]),
+                     fmt([r.get("summary", {}).get("seconds_to_solve") for r in runs])])
+    write("peers", {"budgets": budgets, "seeds": args.seeds, "episodes_per_evaluation": EPISODES, "ppo": PPO, "sac": SAC,
+                    "results": results})
+    print(table(["learner", "greedy 100-episode avg >= 0.5", "s to greedy 0.5", "s to greedy 2.0", "best greedy avg",
+                 "episodes to solve (training)", "s to solve (training)"], rows))
+
+
+if __name__ == "__main__":
+    main()
