@@ -229,7 +229,7 @@ def test_every_algorithm_beats_the_random_policy(algorithm):
     The random policy averages 0.0156 per episode in 18-step episodes (tests/test_env.py; an
     untouched serve lasts 15). A run that learned returns the ball: its last 100 episodes
     average several times that, in longer rallies."""
-    c = Config(algorithm=algorithm, total_steps=12_000, buffer_size=24_000, chunk_steps=12_000)
+    c = Config(algorithm=algorithm, total_steps=12_000, buffer_size=24_000, chunk_steps=12_000, eval_episodes=0)
     r = run(c, jax.random.split(jax.random.PRNGKey(0), 2), progress=False, stop_when_solved=False)
     for i in range(2):
         scores, lengths = episodes(r.log.done[i], r.log.score[i], r.log.length[i])
