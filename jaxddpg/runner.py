@@ -305,9 +305,13 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                 hyper = jax.tree.map(lambda x: to_host(x)[:runs], p.hyper)
                 on_chunk(ChunkReport(state.steps_done, carry, log, evaluation, stepped, seconds, hyper))
     except KeyboardInterrupt:
-        if checkpoint is not None:
+        # Interrupted inside a chunk, the state it started from was donated to it and is gone:
+        # the last checkpoint written stays the one to resume from.
+        if checkpoint is not None and not any(x.is_deleted() for x in jax.tree.leaves(state.carry)):
             _save(p, state, checkpoint)
             print(f"\ninterrupted: state saved to {checkpoint} after {state.steps_done:,} env steps; resume with the same command and --resume")
+        elif checkpoint is not None:
+            print(f"\ninterrupted inside a chunk: resume with the same command and --resume from the last checkpoint in {checkpoint}")
         raise
     finally:
         bar.close()
