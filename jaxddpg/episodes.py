@@ -27,8 +27,8 @@ def episode_returns(log) -> np.ndarray:
 
 
 def rule_scores(returns: np.ndarray, rule: str) -> np.ndarray:
-    """Episode scores (episodes,) of per-agent returns under a score rule (max, mean, sum)."""
-    return {"max": np.max, "mean": np.mean, "sum": np.sum}[rule](np.asarray(returns, np.float32), axis=-1)
+    """Episode scores (episodes,) of per-agent returns under a score rule (``Task.score``)."""
+    return np.asarray(Task(score=rule).episode_score(np.asarray(returns, np.float32)))
 
 
 def solve_step(done: np.ndarray, solved: int | None) -> int | None:

@@ -39,8 +39,7 @@ def chunk_scalars(chunk, i: int) -> dict[str, float]:
     exploration = getattr(chunk.carry.agent, "exploration", None)
     if isinstance(exploration, noise.Exploration):  # the built-in algorithms' noise
         h = lambda name: float(getattr(chunk.hyper, name)[i])
-        step = np.asarray(exploration.step[i])
-        out["noise_scale"] = h("ou_sigma") * max(h("noise_decay") ** float(step), h("noise_min"))
+        out["noise_scale"] = h("ou_sigma") * float(noise.scale(np.asarray(exploration.step[i]), h("noise_decay"), h("noise_min")))
     greedy = float(chunk.greedy[0][i])
     if np.isfinite(greedy):
         out["greedy_score"] = greedy
