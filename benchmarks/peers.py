@@ -3,25 +3,29 @@
 Peers: Brax's own PPO and SAC (``brax.training.agents``) through the joint Brax view
 (``envs.adapters.brax.TennisJoint``: obs 48, action 4, the summed reward, 1000-step
 episodes), near their defaults; and jaxddpg's ``--preset fast`` and default, on the same
-seeds. Each learner gets an env-step budget (``--steps name=N``) and reports wall-clock
-seconds, compile included, on this machine.
+seeds. Each learner gets an env-step budget (``--steps name=N``; the defaults are about 120 s
+of wall-clock each on 2 CPU cores, so the learners compare on one time budget) and reports
+wall-clock seconds, compile included, on this machine.
 
 Each peer is scored as jaxddpg scores itself: a greedy (noise-free) evaluation plays 100
 fresh serves of the Tennis env under the Udacity rule (max over the rackets) at each of the
 peer's evaluations; "solved" is a greedy 100-episode average >= 0.5. (Brax does not expose its
-training episodes, so episodes to solve are jaxddpg's only.) PPO's parameters reach the
-evaluation through its ``policy_params_fn``; SAC has no such hook, so it is evaluated once,
-at the end.
+training episodes, so episodes to solve are jaxddpg's only.) Brax's parameters are copied out
+at each of its ``EVALS`` evaluations (PPO through its ``policy_params_fn``, SAC through the
+checkpoint hook it offers instead) and scored after training, off the clock; jaxddpg's own
+greedy evaluation after each chunk stays on its clock.
 
 No JaxMARL IPPO or MAPPO runs here: JaxMARL ships them as scripts in its repository, not in
 the pip package, so none is installable. Writes benchmarks/results/peers.json.
 
-    python -m benchmarks.peers [--seeds 2] [--steps ppo=3000000 sac=200000 jaxddpg-fast=20000 jaxddpg=60000]
+    python -m benchmarks.peers [--seeds 4] [--steps ppo=2250000 sac=75000 jaxddpg-fast=70000 jaxddpg=85000]
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
+import types
 
 from jaxddpg import compile_cache
 from jaxddpg.devices import use_cpu_cores
@@ -43,7 +47,8 @@ from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
 TASK = ENVS["tennis"].task
-BUDGETS = {"ppo": 3_000_000, "sac": 200_000, "jaxddpg-fast": 20_000, "jaxddpg": 60_000}
+BUDGETS = {"ppo": 2_250_000, "sac": 75_000, "jaxddpg-fast": 70_000, "jaxddpg": 85_000}  # ~120 s each on 2 cores
+EVALS = 12
 EPISODES = 100
 PPO = dict(episode_length=1000, num_envs=128, batch_size=256, num_minibatches=8, unroll_length=20, num_updates_per_batch=4,
            learning_rate=3e-4, entropy_cost=1e-3, discounting=0.99, normalize_observations=True, reward_scaling=10.0,
@@ -68,31 +73,50 @@ def greedy_score(make_policy, params, key) -> float:
     return float(_SCORERS[id(make_policy)](params, jax.random.split(key, EPISODES)))
 
 
+@contextlib.contextmanager
+def sac_params_hook(record):
+    """brax 0.14's ``sac.train`` has no ``policy_params_fn``; its only look at the parameters at
+    each evaluation is the checkpoint it writes when given ``checkpoint_logdir``. Inside this
+    block that write hands ``(step, params)`` to ``record`` instead of the disk."""
+    from brax.training.agents.sac import train as sac
+
+    saved = sac.checkpoint
+    sac.checkpoint = types.SimpleNamespace(network_config=lambda **kw: None,
+                                           save=lambda path, step, params, config: record(step, params))
+    try:
+        yield
+    finally:
+        sac.checkpoint = saved
+
+
 def brax_peer(name: str, seed: int, budget: int) -> dict:
+    """Trains Brax's PPO or SAC with its parameters copied to the host at each of its
+    evaluations (with the time), then scores each copy greedily, so scoring is not on the clock."""
     from brax.training.agents.ppo import train as ppo
     from brax.training.agents.sac import train as sac
 
-    start, timeline = time.perf_counter(), []
+    start, timeline, snapshots = time.perf_counter(), [], []
     key = jax.random.PRNGKey(10_000 + seed)
 
     def progress(steps, metrics):
         timeline.append({"env_steps": int(steps), "seconds": round(time.perf_counter() - start, 2),
                          "eval_episode_reward": float(metrics.get("eval/episode_reward", np.nan))})
 
-    def params_fn(steps, make_policy, params):  # PPO only: a greedy Udacity evaluation at each of its evaluations
-        timeline.append({"env_steps": int(steps), "seconds": round(time.perf_counter() - start, 2),
-                         "greedy_score": greedy_score(make_policy, params, key)})
+    def record(steps, params):
+        snapshots.append((int(steps), round(time.perf_counter() - start, 2), jax.device_get(params)))
 
     with device_put_replicated_shim():
         if name == "ppo":
-            make_policy, params, _ = ppo.train(environment=TennisJoint(), num_timesteps=budget, num_evals=12, seed=seed,
-                                               progress_fn=progress, policy_params_fn=params_fn, **PPO)
+            make_policy, params, _ = ppo.train(environment=TennisJoint(), num_timesteps=budget, num_evals=EVALS, seed=seed,
+                                               progress_fn=progress, policy_params_fn=lambda s, _, p: record(s, p), **PPO)
         else:
-            make_policy, params, _ = sac.train(environment=TennisJoint(), num_timesteps=budget, num_evals=6, seed=seed,
-                                               progress_fn=progress, **SAC)
-            timeline.append({"env_steps": budget, "seconds": round(time.perf_counter() - start, 2),
-                             "greedy_score": greedy_score(make_policy, params, key)})
-    return {"seed": seed, "wall_seconds": round(time.perf_counter() - start, 2), "timeline": timeline}
+            with sac_params_hook(record):
+                make_policy, params, _ = sac.train(environment=TennisJoint(), num_timesteps=budget, num_evals=EVALS,
+                                                   seed=seed, progress_fn=progress, checkpoint_logdir="unused", **SAC)
+    wall = round(time.perf_counter() - start, 2)
+    timeline += [{"env_steps": s, "seconds": t, "greedy_score": greedy_score(make_policy, p, key)} for s, t, p in snapshots]
+    timeline.sort(key=lambda t: (t["seconds"], "greedy_score" in t))
+    return {"seed": seed, "wall_seconds": wall, "timeline": timeline}
 
 
 def jaxddpg_peer(preset: str, seed: int, budget: int) -> dict:
@@ -113,7 +137,7 @@ def first(timeline, mark: float):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=count, default=2)
+    parser.add_argument("--seeds", type=count, default=4)
     parser.add_argument("--steps", nargs="+", default=[], metavar="NAME=N", help="env-step budgets, e.g. ppo=3000000")
     parser.add_argument("--peers", nargs="+", default=list(BUDGETS), choices=list(BUDGETS))
     args = parser.parse_args()
