@@ -20,8 +20,11 @@ import numpy as np
 from jax.experimental import multihost_utils
 from tqdm.auto import tqdm
 
+from envs import registry
 from jaxddpg import checkpoint as ckpt
+from jaxddpg import compile_cache
 
+from jaxddpg.agents import AGENTS
 from jaxddpg.config import Config
 from jaxddpg.devices import default_vmap_width, runs_sharding
 from jaxddpg.episodes import summarise
@@ -190,7 +193,7 @@ def _place(config: Config, keys: np.ndarray, hyper, vmap_width, stop_when_solved
     keys_d, hyper_d, limits_d = jax.tree.map(to_devices, (keys, hyper, limits))
     width = default_vmap_width() if vmap_width == "auto" else vmap_width
     program = _Program.get(config, sharding, width)
-    carry_shapes = jax.eval_shape(program.init, keys_d)
+    carry_shapes = program.init_shapes(keys_d)
     shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), (carry_shapes, hyper_d, *limits_d))
     return _Placement(program, keys_d, hyper_d, limits_d, shapes, runs, padded, fingerprint(config, keys, hyper), to_devices)
 
@@ -326,20 +329,35 @@ class _Program:
 
     _cache: dict = {}
 
-    def __init__(self, config: Config, sharding, width: int | None):
+    def __init__(self, config: Config, sharding, width: int | None, key: tuple):
+        """key: everything the programs depend on besides the sources (``compile_cache.traced``)."""
         chunks = make_chunks(config)
-        self._chunks, self._compiled = chunks, {}
+        self._chunks, self._compiled, self._key = chunks, {}, key
         self._per_device = lambda fn: jax.shard_map(_over_runs(fn, width), mesh=sharding.mesh, in_specs=sharding.spec,
                                                     out_specs=sharding.spec, check_vma=False)
-        self.init = jax.jit(self._per_device(chunks.init))
+        self._init, self._initial = self._per_device(chunks.init), None
 
     @classmethod
     def get(cls, config: Config, sharding, width: int | None) -> "_Program":
         # the budget and chunking do not enter the compiled step
         key = (config.replace(total_steps=1, chunk_steps=1), tuple(d.id for d in sharding.mesh.devices.flat), width)
         if key not in cls._cache:
-            cls._cache[key] = cls(config, sharding, width)
+            entry = registry.ENVS.get(config.env)  # what the config names but does not hold
+            source = (entry.make.__module__, entry.make.__qualname__, entry.num_agents, entry.task) if entry else None
+            maker = AGENTS.get(config.algorithm)
+            cls._cache[key] = cls(config, sharding, width, key + (source, maker and (maker.__module__, maker.__qualname__)))
         return cls._cache[key]
+
+    def init_shapes(self, keys):
+        """The initial state's shapes for ``keys`` (runs, 2), without building it."""
+        return jax.eval_shape(self._init, keys)
+
+    def init(self, keys):
+        """The initial state of each run (compiled on the first call)."""
+        if self._initial is None:
+            self._initial = compile_cache.traced(self._init, (jax.ShapeDtypeStruct(keys.shape, keys.dtype, sharding=keys.sharding),),
+                                                 donate=0, what=("init", self._key))
+        return self._initial(keys)
 
     def chunk(self, length: int, shapes):
         """``(carry, hyper, end, stop) -> (carry, log, greedy score)`` over ``length`` env
@@ -350,8 +368,8 @@ class _Program:
                 carry, log = self._chunks.run(carry, hyper, length, end, stop)
                 return carry, log, self._chunks.evaluate(carry)
 
-            fn = jax.jit(self._per_device(chunk), donate_argnums=0)
-            self._compiled[key] = fn.lower(*shapes).compile()
+            self._compiled[key] = compile_cache.traced(self._per_device(chunk), shapes, donate=1,
+                                                       what=("chunk", self._key, length))
         return self._compiled[key]
 
 

@@ -1,0 +1,111 @@
+"""Programs kept on disk (``compile_cache.traced``): a later process loads the trace instead
+of redoing it, gets the same numbers, and any change to what the trace read retraces."""
+import importlib
+from pathlib import Path
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxddpg import compile_cache
+
+
+@pytest.fixture
+def cache_dir(tmp_path):
+    yield from _cache_at(str(tmp_path))
+
+
+def _cache_at(directory):
+    before = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", directory)
+    try:
+        yield directory and Path(directory)
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+
+
+def _step(state, x):
+    return {"total": state["total"] + jnp.sum(x**2), "count": state["count"] + 1}, jnp.tanh(x)
+
+
+def _refuses_to_trace(*_):
+    raise AssertionError("traced again")
+
+
+ARGS = ({"total": jnp.float32(1.5), "count": jnp.int32(0)}, jnp.arange(6.0).reshape(2, 3))
+
+
+def test_a_kept_program_is_loaded_without_tracing_and_gives_the_same_numbers(cache_dir):
+    first = compile_cache.traced(_step, ARGS, donate=0, what=("step", 1))
+    assert len(list((cache_dir / "programs").glob("*.jax"))) == 1
+    loaded = compile_cache.traced(_refuses_to_trace, ARGS, donate=0, what=("step", 1))  # from disk
+    expected = jax.jit(_step)(*ARGS)
+    for fn in (first, loaded):
+        jax.tree.map(np.testing.assert_array_equal, fn(*ARGS), expected)
+    with pytest.raises(AssertionError, match="traced again"):  # another static input: another program
+        compile_cache.traced(_refuses_to_trace, ARGS, donate=0, what=("step", 2))
+    with pytest.raises(AssertionError, match="traced again"):  # other shapes
+        compile_cache.traced(_refuses_to_trace, (ARGS[0], jnp.zeros((2, 4))), donate=0, what=("step", 1))
+
+
+def test_an_unreadable_entry_is_traced_again_and_rewritten(cache_dir):
+    compile_cache.traced(_step, ARGS, donate=0, what="step")
+    (entry,) = (cache_dir / "programs").glob("*.jax")
+    entry.write_bytes(b"not a program")
+    again = compile_cache.traced(_step, ARGS, donate=0, what="step")
+    jax.tree.map(np.testing.assert_array_equal, again(*ARGS), jax.jit(_step)(*ARGS))
+    assert entry.read_bytes() != b"not a program"
+
+
+@pytest.fixture
+def no_cache():
+    yield from _cache_at(None)
+
+
+def test_without_the_persistent_cache_nothing_is_kept(tmp_path, no_cache):
+    fn = compile_cache.traced(_step, ARGS, donate=0, what="step")
+    jax.tree.map(np.testing.assert_array_equal, fn(*ARGS), jax.jit(_step)(*ARGS))
+    assert not list(tmp_path.rglob("*.jax"))
+
+
+def test_editing_a_loaded_module_outside_the_installation_changes_the_key(tmp_path, monkeypatch):
+    (tmp_path / "user_env.py").write_text("SCALE = 1.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module("user_env")
+    try:
+        before = compile_cache._sources_digest()
+        (tmp_path / "user_env.py").write_text("SCALE = 2.0\n")
+        assert compile_cache._sources_digest() != before
+    finally:
+        sys.modules.pop(module.__name__)
+
+
+def test_a_second_process_runs_the_kept_programs_and_matches_an_uncached_run(tmp_path):
+    """The runner's init and chunk programs, kept by one process and loaded by the next
+    (which writes nothing new), give the numbers of a run with every cache off."""
+    script = textwrap.dedent(f"""
+        import sys, jax, numpy as np
+        from jaxddpg import compile_cache
+        compile_cache.enable({str(tmp_path / "cache")!r}) if sys.argv[1] == "on" else compile_cache.disable()
+        from jaxddpg import Config
+        from jaxddpg.runner import run
+        c = Config(total_steps=300, chunk_steps=200, learning_starts=100, buffer_size=2000, batch_size=32,
+                   hidden=(16, 16), eval_episodes=2)
+        r = run(c, jax.random.split(jax.random.PRNGKey(4), 2), progress=False, stop_when_solved=False)
+        np.savez(sys.argv[2], *[np.asarray(x) for x in jax.tree.leaves((r.log, r.greedy_score, r.carry))])
+    """)
+    outputs = {}
+    for name, cache in (("off", "off"), ("cold", "on"), ("warm", "on")):
+        if name == "warm":
+            kept = {p: p.stat().st_mtime_ns for p in (tmp_path / "cache" / "programs").glob("*.jax")}
+            assert len(kept) == 2  # init and chunk
+        subprocess.run([sys.executable, "-c", script, cache, str(tmp_path / f"{name}.npz")], check=True)
+        outputs[name] = np.load(tmp_path / f"{name}.npz")
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "cache" / "programs").glob("*.jax")} == kept
+    for name in ("cold", "warm"):
+        for k in outputs["off"].files:
+            np.testing.assert_array_equal(outputs[name][k], outputs["off"][k], err_msg=f"{name} {k}")
