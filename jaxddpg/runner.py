@@ -28,7 +28,7 @@ from jaxddpg.agents import AGENTS
 from jaxddpg.config import Config
 from jaxddpg.devices import default_vmap_width, runs_sharding
 from jaxddpg.episodes import summarise
-from jaxddpg.loop import Carry, StepLog, make_chunks, replay_bytes
+from jaxddpg.loop import Carry, StepLog, make_chunks, replay_bytes, window_average
 
 
 @dataclass
@@ -296,7 +296,7 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
             bar.update(ran)
             bar.set_postfix(
                 episodes=int(episodes.min()),
-                avg100=f"{float(np.median(recent.sum(-1) / np.clip(episodes, 1, recent.shape[-1]))):.3f}",
+                avg100=f"{float(np.median(jax.vmap(window_average)(recent, episodes))):.3f}",
                 greedy=f"{float(np.median(evaluation[0])):.2f}",
                 solved=f"{int((to_host(carry.solved_episode)[:runs] >= 0).sum())}/{runs}",
                 steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxddpg import noise
+from jaxddpg.loop import window_average
 
 KINDS = ("tensorboard", "wandb")
 METRICS = ("critic_loss", "actor_loss", "q_mean", "q_max", "q_min")
@@ -27,9 +28,8 @@ def chunk_scalars(chunk, i: int) -> dict[str, float]:
     log = chunk.log
     out = {}
     done = np.asarray(log.done[i], bool)
-    episodes, recent = int(chunk.carry.episodes[i]), np.asarray(chunk.carry.recent[i])
-    out["avg100"] = float(recent.sum() / max(min(episodes, recent.shape[0]), 1))
-    out["episodes"] = float(episodes)
+    out["avg100"] = float(window_average(np.asarray(chunk.carry.recent[i]), np.asarray(chunk.carry.episodes[i])))
+    out["episodes"] = float(chunk.carry.episodes[i])
     if done.any():
         scores = np.asarray(log.score[i])[done]
         out |= {"episode_score_mean": float(scores.mean()), "episode_score_max": float(scores.max())}

@@ -221,6 +221,38 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, repla
     chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.replay), jax.tree.map(np.asarray, whole.carry.replay))
 
 
+def test_ctrl_c_inside_a_chunk_keeps_the_last_checkpoint_to_resume_from(tmp_path, monkeypatch, capsys):
+    """Interrupted while a chunk runs, the state it started from was donated to it and is
+    gone: the run says so, keeps the checkpoint written after the chunk before, and resuming
+    from it gives the uninterrupted result."""
+    keys = jax.random.split(jax.random.PRNGKey(4), 2)
+    whole = run(TINY, keys, progress=False, stop_when_solved=False)
+    real, calls = _Program.chunk, []
+
+    def interrupted_third(self, length, shapes):
+        compiled = real(self, length, shapes)
+
+        def call(*args):
+            out = compiled(*args)  # the input state is donated, and deleted, here
+            calls.append(1)
+            if len(calls) == 3:
+                raise KeyboardInterrupt
+            return out
+
+        return call
+
+    path = tmp_path / "ckpt.npz"
+    monkeypatch.setattr(_Program, "chunk", interrupted_third)
+    with pytest.raises(KeyboardInterrupt):
+        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, checkpoint_every=1)
+    assert "interrupted inside a chunk" in capsys.readouterr().out
+    monkeypatch.setattr(_Program, "chunk", real)
+    resumed = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
+    assert resumed.resumed_from == 200  # the checkpoint after the second of three chunks
+    chex.assert_trees_all_equal(resumed.log, whole.log)
+    chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.agent), jax.tree.map(np.asarray, whole.carry.agent))
+
+
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_every_algorithm_beats_the_random_policy(algorithm):
     """12k env steps (1k of them the random warm-up) of each algorithm's default config, 2
