@@ -335,7 +335,7 @@ class _Program:
         self._chunks, self._compiled, self._key = chunks, {}, key
         self._per_device = lambda fn: jax.shard_map(_over_runs(fn, width), mesh=sharding.mesh, in_specs=sharding.spec,
                                                     out_specs=sharding.spec, check_vma=False)
-        self._init, self._initial = self._per_device(chunks.init), None
+        self._init, self._initial = self._per_device(chunks.init), {}
 
     @classmethod
     def get(cls, config: Config, sharding, width: int | None) -> "_Program":
@@ -353,11 +353,11 @@ class _Program:
         return jax.eval_shape(self._init, keys)
 
     def init(self, keys):
-        """The initial state of each run (compiled on the first call)."""
-        if self._initial is None:
-            self._initial = compile_cache.traced(self._init, (jax.ShapeDtypeStruct(keys.shape, keys.dtype, sharding=keys.sharding),),
-                                                 donate=0, what=("init", self._key))
-        return self._initial(keys)
+        """The initial state of each run (compiled once per shape and layout of ``keys``)."""
+        shape = jax.ShapeDtypeStruct(keys.shape, keys.dtype, sharding=keys.sharding)
+        if shape not in self._initial:
+            self._initial[shape] = compile_cache.traced(self._init, (shape,), donate=0, what=("init", self._key))
+        return self._initial[shape](keys)
 
     def chunk(self, length: int, shapes):
         """``(carry, hyper, end, stop) -> (carry, log, greedy score)`` over ``length`` env
