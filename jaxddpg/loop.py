@@ -168,9 +168,10 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             diverged_step=jnp.int32(-1),
         )
 
-    def learn(agent_state, priorities, buf, key, hyper, beta):
-        """updates_per_step updates; with prioritised replay each refreshes the priorities
-        of what it sampled. Returns (agent state, metrics, ok, priorities)."""
+    def learn(agent_state, buf, key, hyper, beta):
+        """updates_per_step updates. Returns (agent state, metrics, ok, sampled), where
+        ``sampled`` holds each update's units and TD errors, (updates_per_step, batch) each,
+        with prioritised replay (else None): ``reprioritised`` writes them into the tree."""
 
         def one(carry, k):
             s, pri = carry
@@ -178,14 +179,24 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             index, weight = replay.draw(b, k, c.batch_size, beta)
             s, metrics, td_error = agent.update(s, replay.gather(b, index), weight, jax.random.fold_in(k, 1), hyper)
             chex.assert_shape(td_error, (c.batch_size,), custom_message="Agent.update's td_error: one per sampled unit")
-            if prioritized:
+            if prioritized and c.updates_per_step > 1:  # the next update samples by these priorities
                 pri = replay.reprioritise(b, index, td_error, hyper.per_alpha, hyper.per_eps).priorities
-            return (s, pri), metrics
+            return (s, pri), (metrics, (index, td_error) if prioritized else None)
 
-        (new, priorities), metrics = jax.lax.scan(one, (agent_state, priorities), jax.random.split(key, c.updates_per_step))
+        (new, _), (metrics, sampled) = jax.lax.scan(one, (agent_state, buf.priorities), jax.random.split(key, c.updates_per_step))
         ok = _finite(metrics)  # the learners' losses read NaN when a gradient is not finite
         keep = lambda n, o: jnp.where(ok, n, o)
-        return jax.tree.map(keep, new, agent_state), jax.tree.map(lambda m: keep(m[-1], 0.0), metrics), ok, priorities
+        return jax.tree.map(keep, new, agent_state), jax.tree.map(lambda m: keep(m[-1], 0.0), metrics), ok, sampled
+
+    def reprioritised(buf: replay.Replay, sampled, hyper, learning) -> replay.Replay:
+        """``buf`` with the priorities of the units each update sampled refreshed from its TD
+        errors, in update order. It runs outside the ``cond`` that gates the updates: XLA
+        copies a tree that a ``cond`` writes (8 MB each way an env step at the default
+        buffer), and writing a skipped step's units back unchanged leaves the tree as it was."""
+        def write(b, x):
+            return replay.reprioritise(b, *x, hyper.per_alpha, hyper.per_eps, learning), None
+
+        return jax.lax.scan(write, buf, sampled)[0]
 
     def learning_hyper(carry: Carry, hyper):
         """hyper with the tau schedule applied (tau_early while the average is low)."""
@@ -213,16 +224,17 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
         learning = (carry.step + 1 >= c.learning_starts) & (carry.diverged_step < 0) & ((carry.step + 1) % c.update_every == 0)
         h = learning_hyper(carry, hyper)
         beta = hyper.per_beta + (1.0 - hyper.per_beta) * jnp.minimum(carry.step / horizon, 1.0) if prioritized else None
-        update = lambda s, pri: learn(s, pri, buf, k_update, h, beta)
-        zeros = jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), jax.eval_shape(update, agent_state, buf.priorities)[1])
-        agent_state, metrics, ok, priorities = jax.lax.cond(
-            learning, update, lambda s, pri: (s, zeros, jnp.bool_(True), pri), agent_state, buf.priorities)
+        update = lambda s: learn(s, buf, k_update, h, beta)
+        _, metrics, _, sampled = jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), jax.eval_shape(update, agent_state))
+        agent_state, metrics, ok, sampled = jax.lax.cond(learning, update, lambda s: (s, metrics, jnp.bool_(True), sampled), agent_state)
+        if prioritized:
+            buf = reprioritised(buf, sampled, h, learning)
         done = nxt.done
         score = task.episode_score(nxt.info["final_returns"])
         recent, episodes, solved, avg = record_episodes(carry.recent, carry.episodes, carry.solved_episode, done, score, task)
         new = Carry(
             agent=agent_state,
-            replay=buf.replace(priorities=priorities),
+            replay=buf,
             env_state=nxt,
             key=key,
             step=carry.step + 1,

@@ -132,12 +132,15 @@ def gather(replay: Replay, index: jax.Array) -> Transitions:
                        next_obs=d.next_obs[row, agent], terminated=d.terminated[row], truncated=d.truncated[row])
 
 
-def reprioritise(replay: Replay, index: jax.Array, td_error: jax.Array, alpha, eps) -> Replay:
+def reprioritise(replay: Replay, index: jax.Array, td_error: jax.Array, alpha, eps, where=True) -> Replay:
     """Sets the priorities of units ``index`` to ``(|td_error| + eps) ** alpha``, after the
-    update that sampled them. A non-finite error (an update that diverged: the run stops
-    learning) leaves the unit at the largest priority rather than poisoning the tree."""
+    update that sampled them; where ``where`` is False (no update ran) each unit's priority is
+    written back unchanged, which leaves the tree bit for bit as it was (every internal node is
+    the float32 sum of its children). A non-finite error (an update that diverged: the run
+    stops learning) leaves the unit at the largest priority rather than poisoning the tree."""
     p = _power(jnp.abs(td_error) + eps, alpha)
     p = jnp.where(jnp.isfinite(p), p, replay.priorities.top)
+    p = jnp.where(where, p, sumtree.get(replay.priorities.tree, index))
     tree = sumtree.write(replay.priorities.tree, index, p)
     return replay.replace(priorities=Priorities(tree=tree, top=jnp.maximum(replay.priorities.top, jnp.max(p))))
 
