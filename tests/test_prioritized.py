@@ -116,3 +116,26 @@ def test_alpha_zero_keeps_every_priority_equal():
     carry = chunks.run(chunks.init(jax.random.PRNGKey(0)), None, 300)[0]
     leaves = np.asarray(sumtree.leaves(carry.replay.priorities.tree))[: int(carry.replay.size) * 2]
     np.testing.assert_array_equal(leaves, 1.0)  # p ** 0: every unit equally likely
+
+
+def test_a_skipped_update_writes_the_priorities_back_unchanged():
+    buf = replay.add(replay.init(64, 2, 3, 2, "agent", prioritized=True), _rows(40))
+    buf = replay.reprioritise(buf, jnp.arange(0, 80, 3), jnp.linspace(-3.0, 5.0, 27), 0.6, 1e-6)
+    index = jnp.array([0, 3, 3, 7, 50, 79])  # repeats and units refreshed before
+    skipped = replay.reprioritise(buf, index, jnp.full(6, 100.0), 0.6, 1e-6, where=False)
+    np.testing.assert_array_equal(np.asarray(skipped.priorities.tree), np.asarray(buf.priorities.tree))
+    assert float(skipped.priorities.top) == float(buf.priorities.top)
+    applied = replay.reprioritise(buf, index, jnp.full(6, 100.0), 0.6, 1e-6, where=True)
+    assert float(sumtree.get(applied.priorities.tree, jnp.array([50]))[0]) == pytest.approx(100.0**0.6, rel=1e-5)
+
+
+def test_the_compiled_env_step_never_copies_the_priority_tree():
+    # a tree carried through the cond that gates the updates was copied whole twice an env step
+    c = TINY.replace(buffer_size=1 << 14)
+    chunks = make_chunks(c)
+    carry = jax.eval_shape(chunks.init, jax.random.PRNGKey(0))
+    tree = carry.replay.priorities.tree.shape[0]
+    run = lambda cr: chunks.run(cr, None, 4, jnp.int32(4), jnp.bool_(True))  # as the runner calls it: a guarded step
+    text = jax.jit(run, donate_argnums=0).lower(carry).compile().as_text()
+    assert f"f32[{tree}]" in text
+    assert f"f32[{tree}]{{0}} copy(" not in text
