@@ -179,7 +179,7 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             index, weight = replay.draw(b, k, c.batch_size, beta)
             s, metrics, td_error = agent.update(s, replay.gather(b, index), weight, jax.random.fold_in(k, 1), hyper)
             chex.assert_shape(td_error, (c.batch_size,), custom_message="Agent.update's td_error: one per sampled unit")
-            if prioritized and c.updates_per_step > 1:  # the next update samples by these priorities
+            if prioritized and c.updates_per_step > 1:  # the next update samples by these priorities (a copy of the tree the cond makes)
                 pri = replay.reprioritise(b, index, td_error, hyper.per_alpha, hyper.per_eps).priorities
             return (s, pri), (metrics, (index, td_error) if prioritized else None)
 
