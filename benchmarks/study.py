@@ -87,9 +87,11 @@ def main() -> None:
     base = config_from_dict(spec["base"])
     rows = study_rows(args.study)
     settings = [(a, r) for a in spec["grid"]["algorithm"] for r in spec["grid"]["replay"]]
-    earlier = {}
+    earlier, rate_steps = {}, args.rate_steps
     if args.rates:
-        earlier = {(s["algorithm"], s["replay"]): s["lone_env_steps_per_second"] for s in json.loads(args.rates.read_text())["settings"]}
+        before = json.loads(args.rates.read_text())
+        earlier = {(s["algorithm"], s["replay"]): s["lone_env_steps_per_second"] for s in before["settings"]}
+        rate_steps = before["rate_steps"]
         if missing := [s for s in settings if s not in earlier]:
             parser.error(f"--rates {args.rates} has no rate for {missing}")
     results, cells = [], []
@@ -110,7 +112,7 @@ def main() -> None:
                       interval(agg, "iqm_final_avg100", "{:.2f}"), interval(results[-1], "km_median_seconds_alone", "{:.0f}"),
                       f"{rate:,.0f}", PUBLISHED[algorithm] if replay == "uniform" else "-"])
         print(cells[-1], flush=True)
-    write("study", {"study": str(args.study), "rate_steps": args.rate_steps, "rates_from": str(args.rates or ""),
+    write("study", {"study": str(args.study), "rate_steps": rate_steps, "rates_timed": before["machine"]["date"] if args.rates else "now",
                     "settings": results})
     print(table(["algorithm", "replay", "solved", "KM median episodes [95%]", "IQM final avg100 [95%]",
                  "s to solve, one run alone [95%]", "lone env steps/s", "published median episodes"], cells))
