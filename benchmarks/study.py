@@ -58,14 +58,15 @@ def lone_rate(config: Config, steps: int) -> float:
     """Env steps/s of one run of ``config`` alone on one device, over its chunks after the
     first (the first includes the warm-up before learning starts)."""
     chunks = make_chunks(config)
-    step = jax.jit(lambda carry: chunks.run(carry, None, CHUNK, jnp.int32(2**31 - 1), jnp.bool_(False))[0], donate_argnums=0)
-    carry = jax.jit(chunks.init)(jax.random.PRNGKey(0))
-    carry = jax.block_until_ready(step(carry))
+    # the runner's guarded step; the budget (prioritised replay's beta horizon) is the config's
+    step = jax.jit(lambda carry: chunks.run(carry, None, CHUNK, stop_when_solved=jnp.bool_(False))[0], donate_argnums=0)
+    carry = jax.block_until_ready(step(jax.jit(chunks.init)(jax.random.PRNGKey(0))))
+    timed = steps // CHUNK - 1
     start = time.perf_counter()
-    for _ in range(max(steps // CHUNK - 1, 1)):
+    for _ in range(timed):
         carry = step(carry)
     jax.block_until_ready(carry)
-    return max(steps // CHUNK - 1, 1) * CHUNK / (time.perf_counter() - start)
+    return timed * CHUNK / (time.perf_counter() - start)
 
 
 def interval(row: dict, name: str, fmt: str) -> str:
@@ -87,11 +88,11 @@ def main() -> None:
     base = config_from_dict(spec["base"])
     rows = study_rows(args.study)
     settings = [(a, r) for a in spec["grid"]["algorithm"] for r in spec["grid"]["replay"]]
-    earlier, rate_steps = {}, args.rate_steps
+    earlier, rate_steps, rates_timed = {}, args.rate_steps, None  # None: timed in this run
     if args.rates:
         before = json.loads(args.rates.read_text())
         earlier = {(s["algorithm"], s["replay"]): s["lone_env_steps_per_second"] for s in before["settings"]}
-        rate_steps = before["rate_steps"]
+        rate_steps, rates_timed = before["rate_steps"], before.get("rates_timed") or before["machine"]["date"]
         if missing := [s for s in settings if s not in earlier]:
             parser.error(f"--rates {args.rates} has no rate for {missing}")
     results, cells = [], []
@@ -112,7 +113,7 @@ def main() -> None:
                       interval(agg, "iqm_final_avg100", "{:.2f}"), interval(results[-1], "km_median_seconds_alone", "{:.0f}"),
                       f"{rate:,.0f}", PUBLISHED[algorithm] if replay == "uniform" else "-"])
         print(cells[-1], flush=True)
-    write("study", {"study": str(args.study), "rate_steps": rate_steps, "rates_timed": before["machine"]["date"] if args.rates else "now",
+    write("study", {"study": str(args.study), "rate_steps": rate_steps, "rates_timed": rates_timed,
                     "settings": results})
     print(table(["algorithm", "replay", "solved", "KM median episodes [95%]", "IQM final avg100 [95%]",
                  "s to solve, one run alone [95%]", "lone env steps/s", "published median episodes"], cells))
