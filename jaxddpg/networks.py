@@ -39,10 +39,36 @@ class Dense(nn.Module):
 
     @nn.compact
     def __call__(self, x):
+        """x: (in, B), or a tuple of parts (in_i, B) that the layer reads as their concatenation."""
+        parts = x if isinstance(x, tuple) else (x,)
         init = lambda key, shape: self.kernel_init(key, shape[::-1]).T  # the (in, out) init, transposed
-        kernel = self.param("kernel", init, (self.features, x.shape[0]))
+        kernel = self.param("kernel", init, (self.features, sum(p.shape[0] for p in parts)))
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
-        return kernel @ x + bias[:, None]
+        return (_product(kernel, *parts) if len(parts) > 1 else kernel @ x) + bias[:, None]
+
+
+@jax.custom_vjp
+def _product(kernel, *parts):
+    """kernel @ concatenate(parts): the same product, with a backward pass that gives each
+    part's gradient from its own kernel columns. Autodiff would form the gradient of the
+    whole input and slice it, so the actor's step, which needs the critic's gradient for the
+    2 action rows only, paid for all 26 (a slow, badly shaped product on XLA:CPU)."""
+    return kernel @ jnp.concatenate(parts, 0)
+
+
+def _product_fwd(kernel, *parts):
+    x = jnp.concatenate(parts, 0)
+    return kernel @ x, (kernel, x, tuple(p.shape[0] for p in parts))
+
+
+def _product_bwd(res, g):
+    kernel, x, sizes = res
+    d_kernel = jax.vjp(lambda k: k @ x, kernel)[1](g)[0]  # what autodiff gives for the kernel
+    starts = [sum(sizes[:i]) for i in range(len(sizes))]
+    return (d_kernel, *(kernel[:, s:s + n].T @ g for s, n in zip(starts, sizes)))
+
+
+_product.defvjp(_product_fwd, _product_bwd)
 
 
 class _Trunk(nn.Module):
@@ -89,6 +115,6 @@ class Critic(nn.Module):
 
     @nn.compact
     def __call__(self, obs, action, train: bool = False):
-        x, back = _feature_major(jnp.concatenate([obs, action], -1))
-        x = _Trunk(self.hidden, self.norm)(x, train)
+        x, back = _feature_major(obs)
+        x = _Trunk(self.hidden, self.norm)((x, _feature_major(action)[0]), train)
         return back(Dense(1, kernel_init=_small_uniform)(x))[..., 0]

@@ -268,3 +268,19 @@ def test_every_algorithm_beats_the_random_policy(algorithm):
         print(f"{algorithm} seed {i}: last-100 average {scores[-100:].mean():.3f}, length {lengths[-100:].mean():.1f}")
         assert scores[-100:].mean() > 0.05
         assert lengths[-100:].mean() > 22
+
+
+def test_the_critics_split_first_layer_has_the_gradients_of_one_product():
+    """The critic reads (obs, action) as parts of its first layer's input; the custom backward
+    pass must give exactly autodiff's gradients of kernel @ concatenate(parts)."""
+    from jaxddpg.networks import _product
+
+    k = jax.random.split(jax.random.PRNGKey(0), 4)
+    kernel, obs, action, g = (jax.random.normal(k[0], (64, 26)), jax.random.normal(k[1], (24, 512)),
+                              jax.random.normal(k[2], (2, 512)), jax.random.normal(k[3], (64, 512)))
+    plain = lambda w, o, a: jnp.sum(g * (w @ jnp.concatenate([o, a], 0)))
+    split = lambda w, o, a: jnp.sum(g * _product(w, o, a))
+    np.testing.assert_array_equal(_product(kernel, obs, action), kernel @ jnp.concatenate([obs, action], 0))
+    for want, got in zip(jax.grad(plain, argnums=(0, 1, 2))(kernel, obs, action), jax.grad(split, argnums=(0, 1, 2))(kernel, obs, action)):
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+        assert got.shape == want.shape
