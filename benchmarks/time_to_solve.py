@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from jaxddpg import compile_cache
-from jaxddpg.devices import use_cpu_cores
+from jaxddpg.devices import usable_cores, use_cpu_cores
 
 use_cpu_cores()
 compile_cache.enable()
@@ -85,7 +85,7 @@ def wall_clock(preset: str | None, seeds: int, warm: bool, total_steps: int, wor
     with taskset where it exists): seconds from the process's start to its solve
     (``process_seconds_to_solve``). Cold: each process gets an empty compile cache; warm:
     they share one that an untimed run of the same config filled first."""
-    cores = os.cpu_count() or 1
+    cores = usable_cores()
     shared = workdir / f"cache-{preset or 'default'}"
     if warm:
         _train(10_000, preset, shared, workdir / f"fill-{preset or 'default'}", 0, total_steps).wait()

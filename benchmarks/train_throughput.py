@@ -2,15 +2,17 @@
 achieved GFLOP/s, prioritised against uniform replay, and a conventional JAX DDPG timed beside it.
 
 Each setting trains N seeds of the default config (warm-up 0, so every step updates) for
---steps env steps as one sharded program, the layout ``jaxddpg.runner`` uses: one XLA device
-per core, the seeds split across them. The median of --repeats is reported, compile excluded.
-GFLOP/s: the FLOPs of one update from XLA's cost analysis of the compiled update, times the
-updates per second. In the same run, ``benchmarks.conventional`` (a CleanRL-style loop:
-jitted update called from Python, numpy replay, no batch norm) trains one seed, and jaxddpg
-trains one seed without batch norm too, so the ratio compares the same work. Prioritised
-replay's cost: one seed and --seeds' largest count, each with ``replay="prioritized"`` and the
-default 1e6-transition buffer (the sum tree's depth is the real one's), against uniform replay
-with the same buffer, timed in the same run.
+--steps env steps, compile excluded, the median of --repeats. One seed is timed as
+``python -m jaxddpg.train`` runs it: in a fresh process kept to one core with one XLA device
+(``jaxddpg.devices.keep_to_one_core``), and, in the same process, one seed without batch
+norm beside ``benchmarks.conventional`` (a CleanRL-style loop: jitted update called from
+Python, numpy replay, no batch norm), so the ratio compares the same work on the same core.
+N seeds run as one sharded program, the layout ``jaxddpg.sweep`` uses: one XLA device per
+core, the seeds split across them (1 seed there too, for comparison). GFLOP/s: the FLOPs of
+one update from XLA's cost analysis of the compiled update, times the updates per second.
+Prioritised replay's cost: one seed and --seeds' largest count, each with
+``replay="prioritized"`` and the default 1e6-transition buffer (the sum tree's depth is the
+real one's), against uniform replay with the same buffer, timed in the same run.
 Writes benchmarks/results/train_throughput.json.
 
     python -m benchmarks.train_throughput [--steps 1000] [--repeats 3] [--seeds 1 2 4 8 16 32]
@@ -18,11 +20,16 @@ Writes benchmarks/results/train_throughput.json.
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
+import subprocess
+import sys
 
 from jaxddpg import compile_cache
-from jaxddpg.devices import use_cpu_cores
+from jaxddpg.devices import keep_to_one_core, use_cpu_cores
 
+if "--lone" in sys.argv:  # the one-seed part, in its own process: before JAX starts
+    keep_to_one_core()
 use_cpu_cores()
 compile_cache.enable()
 
@@ -59,16 +66,36 @@ def seeds_per_second(config: Config, n: int, repeats: int) -> tuple[float, list[
     return n * config.total_steps / statistics.median(times), times
 
 
+def lone(config: Config, args) -> dict:
+    """One seed as ``jaxddpg.train`` runs it (this process kept to one core), with and without
+    batch norm, and the conventional loop on the same core."""
+    ours, times = seeds_per_second(config, 1, args.repeats)
+    plain = config.replace(norm="none")
+    no_norm, _ = seeds_per_second(plain, 1, args.repeats)
+    base = statistics.median(conventional.steps_per_second(plain, args.baseline_steps) for _ in range(args.repeats))
+    return {"devices": jax.device_count(), "steps_per_s": ours, "seconds": times, "no_norm_steps_per_s": no_norm,
+            "conventional_steps_per_s": base, "ratio": no_norm / base}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=count, default=1000)
     parser.add_argument("--repeats", type=count, default=3)
     parser.add_argument("--seeds", type=count, nargs="+", default=list(SEEDS))
     parser.add_argument("--baseline-steps", type=count, default=2000)
+    parser.add_argument("--lone", action="store_true", help=argparse.SUPPRESS)  # internal: the one-seed process
     args = parser.parse_args()
 
     config = Config(total_steps=args.steps, chunk_steps=args.steps, learning_starts=0, buffer_size=100_000, eval_episodes=0)
+    if args.lone:
+        print(json.dumps(lone(config, args)))
+        return
     flops = update_flops(config)
+    cmd = [sys.executable, "-m", "benchmarks.train_throughput", "--lone", "--steps", str(args.steps), "--repeats", str(args.repeats),
+           "--baseline-steps", str(args.baseline_steps)]
+    one = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
+    one["gflop_per_s"] = one["steps_per_s"] * config.updates_per_step * flops / 1e9
+    print(f"one seed, train's layout ({one['devices']} device, one core): {one['steps_per_s']:,.0f} env steps/s", flush=True)
     rows, results = [], []
     for n in args.seeds:
         total, times = seeds_per_second(config, n, args.repeats)
@@ -86,20 +113,17 @@ def main() -> None:
                     "ratio": prioritized / uniform})
         per_rows.append([n, f"{uniform:,.0f}", f"{prioritized:,.0f}", f"{prioritized / uniform:.2f}"])
         print(per_rows[-1], flush=True)
-    plain = config.replace(norm="none")
-    ours, _ = seeds_per_second(plain, 1, args.repeats)
-    base = statistics.median(conventional.steps_per_second(plain, args.baseline_steps) for _ in range(args.repeats))
-    baseline = {"conventional_steps_per_s": base, "jaxddpg_no_norm_steps_per_s": ours, "ratio": ours / base,
-                "jaxddpg_default_steps_per_s": results[0]["per_seed_steps_per_s"] if args.seeds[0] == 1 else None}
     path = write("train_throughput", {"config": {"batch_size": config.batch_size, "hidden": list(config.hidden),
                                                  "norm": config.norm, "updates_per_step": config.updates_per_step,
                                                  "devices": jax.device_count()},
-                                      "update_mflop": flops / 1e6, "repeats": args.repeats, "settings": results,
-                                      "baseline": baseline, "prioritized": per})
-    print(table(["seeds", "env steps/s, all seeds", "env steps/s per seed", "GFLOP/s, all seeds"], rows))
+                                      "update_mflop": flops / 1e6, "repeats": args.repeats, "lone": one, "settings": results,
+                                      "prioritized": per})
+    print(f"one seed as jaxddpg.train runs it (one core): {one['steps_per_s']:,.0f} env steps/s, {one['gflop_per_s']:.1f} GFLOP/s")
+    print(table(["seeds (sweep layout)", "env steps/s, all seeds", "env steps/s per seed", "GFLOP/s, all seeds"], rows))
     print(table(["seeds", "uniform env steps/s", "prioritized env steps/s", "ratio"], per_rows))
     print(f"one update: {flops / 1e6:.1f} MFLOP (XLA cost analysis)")
-    print(f"one seed without batch norm: jaxddpg {ours:,.0f} env steps/s, conventional loop {base:,.0f}: {ours / base:.2f}x")
+    print(f"one seed without batch norm, one core: jaxddpg {one['no_norm_steps_per_s']:,.0f} env steps/s, conventional loop "
+          f"{one['conventional_steps_per_s']:,.0f}: {one['ratio']:.2f}x")
     print(f"wrote {path}")
 
 

@@ -6,7 +6,10 @@ The same mesh code shards runs over GPUs, and over hosts after ``jax.distributed
 """
 from __future__ import annotations
 
+import importlib.metadata
+import importlib.util
 import os
+import time
 
 import jax
 import numpy as np
@@ -16,12 +19,14 @@ AXIS = "runs"
 
 
 def use_cpu_cores(count: int | None = None) -> bool:
-    """Asks JAX for one CPU device per core (default ``os.cpu_count()``).
+    """Asks JAX for one CPU device per core (default: the cores this process may run on).
 
     Must run before JAX creates its backends (the first array op or ``jax.devices()``); after
     that it changes nothing and returns False. Entry points (train, sweep, benchmarks) call it;
-    library users may call it first thing. A count already set by the user is kept."""
-    count = count or os.cpu_count() or 1
+    library users may call it first thing. A count already set by the user is kept. Under
+    ``taskset -c 0`` that is one device: two devices sharing one core ran a DDPG step ~1.5x
+    slower than one (their thread pools contend for the core)."""
+    count = count or usable_cores()
     if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
         return False
     if jax.config.jax_num_cpu_devices not in (-1, None):  # set by the user
@@ -31,6 +36,66 @@ def use_cpu_cores(count: int | None = None) -> bool:
     except RuntimeError:  # backends already initialised
         return False
     return True
+
+
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask, where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def keep_to_one_core() -> int | None:
+    """Restricts this process to one CPU core, the idlest it may use, for a lone run.
+
+    XLA:CPU hands a step's operations to a pool of worker threads, one per core; one run's
+    operations then hop between cores, and each hop fetches the activations from the other
+    core's cache. A pool created on one core keeps the run on it: a default DDPG env step
+    ~980 -> ~830 us on a 2-core Intel Xeon. Must run before JAX creates its backends (a pool
+    pinned after it is made contends with itself, ~1.25x slower). Returns the core, or None
+    where nothing changed: one core already, JAX already started, an accelerator plugin
+    installed or another platform asked for, or no affinity calls (not Linux)."""
+    from jax._src import xla_bridge
+
+    platforms = jax.config.jax_platforms or os.environ.get("JAX_PLATFORMS", "")
+    accelerator = any(True for _ in importlib.metadata.entry_points(group="jax_plugins")) or importlib.util.find_spec("libtpu")
+    if (not hasattr(os, "sched_setaffinity") or xla_bridge.backends_are_initialized() or (platforms and platforms.split(",")[0] != "cpu")
+            or (accelerator and not platforms.startswith("cpu"))):
+        return None
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) < 2:
+        return None
+    core = _idlest(cores)
+    for thread in os.listdir("/proc/self/task"):  # threads made later inherit the main thread's mask
+        try:
+            os.sched_setaffinity(int(thread), {core})
+        except OSError:  # a thread that ended meanwhile
+            pass
+    return core
+
+
+def _idlest(cores: list[int], seconds: float = 0.05) -> int:
+    """The core of ``cores`` with the most idle time over ``seconds`` (/proc/stat), ties
+    broken by the process id, so processes started together spread out."""
+    def idle() -> dict[int, int]:
+        out = {}
+        for line in open("/proc/stat").read().splitlines():
+            name, *fields = line.split()
+            if name.startswith("cpu") and name[3:].isdigit():
+                out[int(name[3:])] = int(fields[3]) + int(fields[4])  # idle + iowait
+        return out
+
+    try:
+        before = idle()
+        time.sleep(seconds)
+        after = idle()
+    except (OSError, ValueError, IndexError):
+        return cores[os.getpid() % len(cores)]
+    gain = {c: after.get(c, 0) - before.get(c, 0) for c in cores}
+    best = max(gain.values())
+    ties = [c for c in cores if gain[c] == best]
+    return ties[os.getpid() % len(ties)]
 
 
 def unroll_threefry_on_cpu() -> bool:

@@ -21,7 +21,7 @@ import tyro
 from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import PRESETS, Config, check_count
-from jaxddpg.devices import use_cpu_cores
+from jaxddpg.devices import keep_to_one_core, use_cpu_cores
 from jaxddpg.episodes import episode_returns
 from jaxddpg.loop import build, replay_bytes, task_of
 from jaxddpg.runner import run
@@ -52,6 +52,10 @@ class Args:
     """Allow writing into an --out folder that already holds files."""
     progress: bool = True
     """Show a progress bar."""
+    one_core: bool = True
+    """Keep the run on one CPU core, the idlest, with one XLA device (a lone run is ~15%
+    faster when its operations do not hop between cores; jaxddpg.devices.keep_to_one_core).
+    Turn off to let other work share the cores freely."""
     compile_cache: bool = True
     """Keep compiled programs in a disk cache (``$JAXDDPG_CACHE_DIR``, default
     ~/.cache/jaxddpg/xla), so running the same config again skips compiling."""
@@ -113,12 +117,14 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    use_cpu_cores()
     try:
         args = parse_args(argv)
     except ValueError as e:  # Config validation: name the bad field, no traceback
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
+    if args.one_core:
+        keep_to_one_core()
+    use_cpu_cores()
     compile_cache.use(args.compile_cache)
     try:
         c, seed, out = _start(args)

@@ -17,3 +17,7 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 from jaxddpg.devices import use_cpu_cores  # noqa: E402
 
 use_cpu_cores(2)
+
+import jax  # noqa: E402
+
+jax.devices()  # start the backends now, so a test that calls a CLI's main in-process never re-lays this process out
