@@ -3,11 +3,15 @@
 The chunk function is compiled once (its compile time measured apart), then called back to
 back; the logs of all chunks, concatenated, are exactly those of one long scan. The runs axis
 is sharded over the devices (``jaxddpg.devices``): runs never exchange data, so each device
-steps its own share with no communication.
+steps its own share with no communication. A device's runs are held as slots, one state per
+slot (``_Layout``): each chunk call steps one slot, one run (or ``vmap_width`` runs) on every
+device, in place; a loop over the runs inside one program would copy each run's state, replay
+buffer included, in and out of the stacked state every chunk.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import time
@@ -33,7 +37,8 @@ from jaxddpg.loop import Carry, StepLog, make_chunks, replay_bytes, window_avera
 
 @dataclass
 class RunResult:
-    """carry: the final state (leading runs axis, on the devices); log: StepLog of numpy arrays
+    """carry: the final state (leading runs axis; host numpy, joined from the devices' slots
+    when first read); log: StepLog of numpy arrays
     (runs, env_steps, ...), where a run that stopped early (solved, with stop_when_solved)
     logs zeros after its last step; run_steps: (runs,) the env steps each run ran (its log is
     ``log_of(i)``); solved_episode, diverged_step: (runs,) numpy, -1 where not;
@@ -42,7 +47,8 @@ class RunResult:
     compile_seconds: building the initial state (compiling it, mostly) and compiling the chunk;
     near 0 when this process already compiled the same config and layout."""
 
-    carry: Carry
+    slots: list
+    layout: "_Layout"
     log: StepLog
     env_steps: int
     wall_seconds: float
@@ -53,6 +59,10 @@ class RunResult:
     greedy_score: np.ndarray
     greedy_step: np.ndarray
     resumed_from: int = 0
+
+    @functools.cached_property
+    def carry(self) -> Carry:
+        return self.layout.host(self.slots)
 
     def seconds_at(self, step: int) -> float:
         """Wall-clock from this call's start to env step ``step``: the compile, then the
@@ -91,7 +101,8 @@ def available_memory() -> int | None:
 def check_memory(config: Config, runs: int, available: int | None = None) -> None:
     """Refuses, before allocating, run sets whose replay buffers would not fit in memory.
 
-    A chunk holds its input and its output state at once, so the need is counted twice."""
+    The states live on the devices; the final state joined on the host (``RunResult.carry``)
+    or a checkpoint's host copy needs as much again, so the need is counted twice."""
     available = available_memory() if available is None else available
     need = 2 * runs * replay_bytes(config)
     if available is not None and need > 0.9 * available:
@@ -110,8 +121,8 @@ def fingerprint(config: Config, keys, hyper) -> str:
 
 @dataclass
 class _Progress:
-    """Where a run set stands between chunks: its state on the devices, the host logs of the
-    chunks run so far, their greedy evaluations ((score, step), each (runs,)), and the env
+    """Where a run set stands between chunks: its state on the devices (one per slot,
+    ``_Layout``), the host logs of the chunks run so far, their greedy evaluations ((score, step), each (runs,)), and the env
     steps done."""
 
     carry: Carry
@@ -151,7 +162,7 @@ def _log_from_arrays(arrays: dict[str, np.ndarray]) -> tuple[StepLog, list]:
 
 class ChunkReport(NamedTuple):
     """What ``run``'s ``on_chunk`` callback receives after each chunk: env steps done so far;
-    the state (runs on the devices); this chunk's log (host numpy, (runs, steps, ...)); the
+    the state without its replay buffers (host numpy, (runs, ...)); this chunk's log (host numpy, (runs, steps, ...)); the
     greedy evaluation after it ((runs,) scores and env steps); each run's env steps in this
     chunk and the chunk's wall-clock seconds; the runs' traced hyperparameters (runs,)."""
 
@@ -164,19 +175,70 @@ class ChunkReport(NamedTuple):
     hyper: object
 
 
+class _Layout(NamedTuple):
+    """Where each run's state lives: ``slots`` states, each holding ``width`` runs on each of
+    ``devices`` devices (a leading axis of ``devices * width``, sharded by ``sharding``).
+
+    Run ``r`` (of ``padded``, the runs rounded up with copies of the last) is on device
+    ``r // per_device``, as one contiguous block per device, at slot ``(r % per_device) //
+    width``. Every chunk call steps one slot and updates it in place (it is donated)."""
+
+    sharding: object
+    devices: int
+    width: int
+    slots: int
+    runs: int
+
+    @classmethod
+    def of(cls, runs: int, width: int | None) -> "_Layout":
+        sharding, padded = runs_sharding(runs)
+        devices = len(sharding.mesh.devices.flat)
+        per_device = padded // devices
+        width = per_device if width is None else min(width, per_device)
+        return cls(sharding, devices, width, -(-per_device // width), runs)
+
+    @property
+    def padded(self) -> int:
+        return self.devices * self.width * self.slots
+
+    def split(self, x: np.ndarray) -> list[np.ndarray]:
+        """(runs, ...) -> one (devices * width, ...) array per slot."""
+        x = np.asarray(x)
+        x = np.concatenate([x, np.repeat(x[-1:], self.padded - self.runs, axis=0)]) if self.padded > self.runs else x
+        x = x.reshape(self.devices, self.slots, self.width, *x.shape[1:]).swapaxes(0, 1)
+        return list(x.reshape(self.slots, self.devices * self.width, *x.shape[3:]))
+
+    def join(self, parts: list) -> np.ndarray:
+        """The inverse of ``split``: per-slot arrays (on the host or the devices) -> (runs, ...) numpy."""
+        x = np.stack([to_host(part) for part in parts])
+        x = x.reshape(self.slots, self.devices, self.width, *x.shape[2:]).swapaxes(0, 1)
+        return x.reshape(self.padded, *x.shape[3:])[: self.runs]
+
+    def host(self, slots: list):
+        """A pytree of per-slot states as one of (runs, ...) numpy arrays."""
+        return jax.tree.map(lambda *parts: self.join(parts), *slots)
+
+    def place(self, tree) -> list:
+        """A pytree of (runs, ...) host arrays as one pytree of device arrays per slot."""
+        parts = jax.tree.map(self.split, tree)
+        return [jax.tree.map(lambda x: jax.make_array_from_callback(x.shape, self.sharding, lambda idx: x[idx]),
+                             jax.tree.map(lambda xs: xs[i], parts, is_leaf=lambda v: isinstance(v, list)))
+                for i in range(self.slots)]
+
+
 class _Placement(NamedTuple):
-    """A run set laid out on the devices: its compiled program, keys, hyperparameters and
-    limits (each run's last env step, and whether it stops once solved)."""
+    """A run set laid out on the devices: its compiled program, and per slot its keys,
+    traced hyperparameters and limits (each run's last env step, and whether it stops once
+    solved)."""
 
     program: "_Program"
-    keys: jax.Array
-    hyper: object
-    limits: tuple
+    layout: _Layout
+    keys: list
+    hyper: list
+    limits: list
     shapes: object
     runs: int
-    padded: int
     fingerprint: str
-    to_devices: Callable
 
 
 def _place(config: Config, keys: np.ndarray, hyper, vmap_width, stop_when_solved: bool) -> _Placement:
@@ -184,33 +246,29 @@ def _place(config: Config, keys: np.ndarray, hyper, vmap_width, stop_when_solved
     hyper = config.hyper() if hyper is None else hyper
     hyper = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x, np.float32), (runs,)), hyper)
     limits = (np.full((runs,), config.total_steps, np.int32), np.full((runs,), stop_when_solved))
-    sharding, padded = runs_sharding(runs)
-
-    def to_devices(x: np.ndarray) -> jax.Array:
-        x = np.concatenate([x, np.repeat(x[-1:], padded - runs, axis=0)]) if padded > runs else x
-        return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
-
-    keys_d, hyper_d, limits_d = jax.tree.map(to_devices, (keys, hyper, limits))
     width = default_vmap_width() if vmap_width == "auto" else vmap_width
-    program = _Program.get(config, sharding, width)
-    carry_shapes = program.init_shapes(keys_d)
-    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), (carry_shapes, hyper_d, *limits_d))
-    return _Placement(program, keys_d, hyper_d, limits_d, shapes, runs, padded, fingerprint(config, keys, hyper), to_devices)
+    layout = _Layout.of(runs, width)
+    keys_d, hyper_d, limits_d = layout.place(keys), layout.place(hyper), layout.place(limits)
+    program = _Program.get(config, layout.sharding, layout.width)
+    carry_shapes = program.init_shapes(keys_d[0])
+    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=layout.sharding),
+                          (carry_shapes, hyper_d[0], *limits_d[0]))
+    return _Placement(program, layout, keys_d, hyper_d, limits_d, shapes, runs, fingerprint(config, keys, hyper))
 
 
 def _start_or_resume(p: _Placement, checkpoint: Path | None, resume: bool) -> _Progress:
     """A fresh initial state, or the checkpoint's (checked against this run set's fingerprint)."""
-    carry = jax.block_until_ready(p.program.init(p.keys))
     if checkpoint is None or not resume or not Path(checkpoint).exists():
-        return _Progress(carry, [], [], 0)
-    saved, saved_logs, header = ckpt.load(checkpoint, carry, {"fingerprint": p.fingerprint})
+        return _Progress([jax.block_until_ready(p.program.init(k)) for k in p.keys], [], [], 0)
+    template = jax.tree.map(lambda x: jax.ShapeDtypeStruct((p.runs, *x.shape[1:]), x.dtype), p.shapes[0])
+    saved, saved_logs, header = ckpt.load(checkpoint, template, {"fingerprint": p.fingerprint})
     steps = header["steps_done"]
     log, evals = _log_from_arrays(saved_logs) if steps else (None, [])
-    return _Progress(jax.tree.map(p.to_devices, saved), [log] if steps else [], evals, steps)
+    return _Progress(p.layout.place(saved), [log] if steps else [], evals, steps)
 
 
 def _save(p: _Placement, progress: _Progress, checkpoint: Path) -> None:
-    host = jax.tree.map(lambda x: to_host(x)[: p.runs], progress.carry)
+    host = p.layout.host(progress.carry)
     if jax.process_index() == 0:
         ckpt.save(checkpoint, host, _log_arrays(progress.logs, progress.evals),
                   {"fingerprint": p.fingerprint, "steps_done": progress.steps_done})
@@ -228,7 +286,7 @@ def run(
     vmap_width: int | None | str = "auto",
     on_chunk: Callable[[ChunkReport], None] | None = None,
 ) -> RunResult:
-    """Trains ``len(keys)`` independent runs (vmapped, sharded over devices), chunk by chunk.
+    """Trains ``len(keys)`` independent runs (sharded over devices), chunk by chunk.
 
     hyper: None (the config's values for every run) or ``config.hyper()``'s record with a
     leading runs axis. With ``stop_when_solved`` each run stops after the env step in which
@@ -238,8 +296,8 @@ def run(
     Ctrl-C); with ``resume`` an existing one is loaded first, and the run continues bit for
     bit as if it had never stopped.
     vmap_width: how many of a device's runs step together under ``vmap``; the rest go one
-    after another (``lax.map``). None vmaps them all (GPUs); 1 runs them one by one, which
-    on CPU is as fast and gives every run the same numbers whatever the device layout
+    slot after another (``_Layout``). None vmaps them all (GPUs); 1 runs them one by one,
+    which on CPU is as fast and gives every run the same numbers whatever the device layout
     ("auto": 1 on CPU, None elsewhere).
     on_chunk: called with a ``ChunkReport`` after every chunk (tracking, probes).
     """
@@ -257,16 +315,17 @@ def run(
     state = _chunk_loop(config, p, state, stop_when_solved, progress, checkpoint, checkpoint_every, on_chunk)
     log = _joined(state.logs) if state.logs else None
     greedy_score, greedy_step = _evals(state.evals, p.runs)
-    carry = state.carry
+    field = lambda name: p.layout.join([getattr(c, name) for c in state.carry])
     return RunResult(
-        carry=jax.tree.map(lambda x: x[: p.runs], carry) if p.padded > p.runs else carry,  # slicing copies the buffers
+        slots=state.carry,
+        layout=p.layout,
         log=log,
         env_steps=state.steps_done,
         wall_seconds=time.perf_counter() - start,
         compile_seconds=compile_seconds,
-        solved_episode=to_host(carry.solved_episode)[: p.runs],
-        diverged_step=to_host(carry.diverged_step)[: p.runs],
-        run_steps=to_host(carry.step)[: p.runs],
+        solved_episode=field("solved_episode"),
+        diverged_step=field("diverged_step"),
+        run_steps=field("step"),
         greedy_score=greedy_score,
         greedy_step=greedy_step,
         resumed_from=resumed_from,
@@ -277,36 +336,39 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                 checkpoint: Path | None, checkpoint_every: int, on_chunk) -> _Progress:
     """Runs chunks until the budget is spent (or every run solved): progress bar, checkpoints,
     and a last checkpoint on Ctrl-C."""
-    runs, length = p.runs, _chunk_length(config)
+    runs, length, layout = p.runs, _chunk_length(config), p.layout
     bar = tqdm(total=config.total_steps, initial=state.steps_done, unit="step", disable=not progress, dynamic_ncols=True)
     chunk_start, chunks_run = time.perf_counter(), 0
-    run_steps = to_host(state.carry.step)[:runs]
+    field = lambda slots, name: layout.join([getattr(c, name) for c in slots])
+    run_steps = field(state.carry, "step")
+    chunk = p.program.chunk(length, p.shapes)
     try:
-        while state.steps_done < config.total_steps and not (stop_when_solved and _all_solved(state.carry, runs)):
+        while state.steps_done < config.total_steps and not (stop_when_solved and np.all(field(state.carry, "solved_episode") >= 0)):
             ran = min(length, config.total_steps - state.steps_done)  # a last, shorter chunk skips its tail
-            carry, log, score = p.program.chunk(length, p.shapes)(state.carry, p.hyper, *p.limits)
-            log = jax.tree.map(lambda x: to_host(x)[:runs, :ran], log)
-            steps = to_host(carry.step)[:runs]
-            evaluation = (to_host(score)[:runs], steps)
+            outs = [chunk(c, h, *lim) for c, h, lim in zip(state.carry, p.hyper, p.limits)]  # dispatched together
+            carry = [o[0] for o in outs]
+            log = jax.tree.map(lambda *xs: layout.join(xs)[:, :ran], *[o[1] for o in outs])
+            steps = field(carry, "step")
+            evaluation = (layout.join([o[2] for o in outs]), steps)
             state = _Progress(carry, state.logs + [log], state.evals + [evaluation], state.steps_done + ran)
             chunks_run += 1
             now = time.perf_counter()
             stepped, run_steps = steps - run_steps, steps
-            episodes, recent = to_host(carry.episodes)[:runs], to_host(carry.recent)[:runs]
+            episodes, recent = field(carry, "episodes"), field(carry, "recent")
             bar.update(ran)
             bar.set_postfix(
                 episodes=int(episodes.min()),
                 avg100=f"{float(np.median(jax.vmap(window_average)(recent, episodes))):.3f}",
                 greedy=f"{float(np.median(evaluation[0])):.2f}",
-                solved=f"{int((to_host(carry.solved_episode)[:runs] >= 0).sum())}/{runs}",
+                solved=f"{int((field(carry, 'solved_episode') >= 0).sum())}/{runs}",
                 steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
             )
             seconds, chunk_start = now - chunk_start, now
             if checkpoint is not None and chunks_run % checkpoint_every == 0:
                 _save(p, state, checkpoint)
             if on_chunk is not None:
-                hyper = jax.tree.map(lambda x: to_host(x)[:runs], p.hyper)
-                on_chunk(ChunkReport(state.steps_done, carry, log, evaluation, stepped, seconds, hyper))
+                small = layout.host([c.replace(replay=None) for c in carry])
+                on_chunk(ChunkReport(state.steps_done, small, log, evaluation, stepped, seconds, layout.host(p.hyper)))
     except KeyboardInterrupt:
         # Interrupted inside a chunk, the state it started from was donated to it and is gone:
         # the last checkpoint written stays the one to resume from.
@@ -329,16 +391,16 @@ class _Program:
 
     _cache: dict = {}
 
-    def __init__(self, config: Config, sharding, width: int | None, key: tuple):
+    def __init__(self, config: Config, sharding, width: int, key: tuple):
         """key: everything the programs depend on besides the sources (``compile_cache.traced``)."""
         chunks = make_chunks(config)
         self._chunks, self._compiled, self._key = chunks, {}, key
-        self._per_device = lambda fn: jax.shard_map(_over_runs(fn, width), mesh=sharding.mesh, in_specs=sharding.spec,
+        self._per_device = lambda fn: jax.shard_map(_over_slot(fn, width), mesh=sharding.mesh, in_specs=sharding.spec,
                                                     out_specs=sharding.spec, check_vma=False)
         self._init, self._initial = self._per_device(chunks.init), {}
 
     @classmethod
-    def get(cls, config: Config, sharding, width: int | None) -> "_Program":
+    def get(cls, config: Config, sharding, width: int) -> "_Program":
         # the budget and chunking do not enter the compiled step
         key = (config.replace(total_steps=1, chunk_steps=1), tuple(d.id for d in sharding.mesh.devices.flat), width)
         if key not in cls._cache:
@@ -349,19 +411,19 @@ class _Program:
         return cls._cache[key]
 
     def init_shapes(self, keys):
-        """The initial state's shapes for ``keys`` (runs, 2), without building it."""
+        """The initial state's shapes for one slot's ``keys`` (devices * width, 2), without building it."""
         return jax.eval_shape(self._init, keys)
 
     def init(self, keys):
-        """The initial state of each run (compiled once per shape and layout of ``keys``)."""
+        """The initial state of one slot's runs (compiled once per shape and layout of ``keys``)."""
         shape = jax.ShapeDtypeStruct(keys.shape, keys.dtype, sharding=keys.sharding)
         if shape not in self._initial:
             self._initial[shape] = compile_cache.traced(self._init, (shape,), donate=0, what=("init", self._key))
         return self._initial[shape](keys)
 
     def chunk(self, length: int, shapes):
-        """``(carry, hyper, end, stop) -> (carry, log, greedy score)`` over ``length`` env
-        steps, then the greedy evaluation of the carry it ends with, compiled."""
+        """``(carry, hyper, end, stop) -> (carry, log, greedy score)`` of one slot over
+        ``length`` env steps, then the greedy evaluation of the carry it ends with, compiled."""
         key = (length, jax.tree.structure(shapes), tuple(x.shape for x in jax.tree.leaves(shapes)))
         if key not in self._compiled:
             def chunk(carry, hyper, end, stop):
@@ -373,16 +435,13 @@ class _Program:
         return self._compiled[key]
 
 
-def _over_runs(fn, width: int | None):
-    """fn over a leading runs axis: vmapped ``width`` runs at a time (None: all at once)."""
-    if width is None:
+def _over_slot(fn, width: int):
+    """fn over a device's share of one slot, a leading axis of ``width`` runs: vmapped, or
+    for one run, called on it alone (the numbers a run gets on its own, on any layout)."""
+    if width > 1:
         return jax.vmap(fn)
-    return lambda *args: jax.lax.map(lambda a: fn(*a), args, batch_size=width if width > 1 else None)
+    return lambda *args: jax.tree.map(lambda y: y[None], fn(*jax.tree.map(lambda x: x[0], args)))
 
 
 def _chunk_length(config: Config) -> int:
     return min(config.chunk_steps, config.total_steps)
-
-
-def _all_solved(carry: Carry, runs: int) -> bool:
-    return bool(np.all(to_host(carry.solved_episode)[:runs] >= 0))
