@@ -58,10 +58,10 @@ def keep_to_one_core() -> int | None:
     installed or another platform asked for, or no affinity calls (not Linux)."""
     from jax._src import xla_bridge
 
-    platforms = jax.config.jax_platforms or os.environ.get("JAX_PLATFORMS", "")
-    accelerator = any(True for _ in importlib.metadata.entry_points(group="jax_plugins")) or importlib.util.find_spec("libtpu")
-    if (not hasattr(os, "sched_setaffinity") or xla_bridge.backends_are_initialized() or (platforms and platforms.split(",")[0] != "cpu")
-            or (accelerator and not platforms.startswith("cpu"))):
+    platform = (jax.config.jax_platforms or "").split(",")[0]
+    if platform not in ("", "cpu") or (not platform and _accelerator_installed()):
+        return None  # the run goes to an accelerator (or may)
+    if not hasattr(os, "sched_setaffinity") or xla_bridge.backends_are_initialized():
         return None
     cores = sorted(os.sched_getaffinity(0))
     if len(cores) < 2:
@@ -73,6 +73,11 @@ def keep_to_one_core() -> int | None:
         except OSError:  # a thread that ended meanwhile
             pass
     return core
+
+
+def _accelerator_installed() -> bool:
+    """Whether a JAX plugin (CUDA, ROCm...) or libtpu is installed, so JAX may pick a GPU or TPU."""
+    return any(True for _ in importlib.metadata.entry_points(group="jax_plugins")) or importlib.util.find_spec("libtpu") is not None
 
 
 def _idlest(cores: list[int], seconds: float = 0.05) -> int:

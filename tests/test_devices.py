@@ -45,3 +45,12 @@ def test_nothing_changes_once_jax_has_started():
     before = os.sched_getaffinity(0)
     assert keep_to_one_core() is None  # conftest started the backends
     assert os.sched_getaffinity(0) == before
+
+
+def test_a_run_meant_for_an_accelerator_is_left_alone():
+    import os
+
+    code = "from jaxddpg.devices import keep_to_one_core; import os; print(keep_to_one_core(), len(os.sched_getaffinity(0)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True,
+                         env=os.environ | {"JAX_PLATFORMS": "cuda"})
+    assert out.stdout.split() == ["None", str(usable_cores())]
