@@ -129,6 +129,19 @@ def test_vmapped_seeds_differ_and_each_equals_its_own_run():
     np.testing.assert_array_equal(log.done[1], single_log.done)
 
 
+@pytest.mark.parametrize("width", [2, None])
+def test_the_runner_vmaps_a_devices_runs_as_on_accelerators(width):
+    """vmap_width 2 (5 runs on 2 devices: two slots of 2 runs per device, padded) and None
+    (one slot of all a device's runs) give every run its one-by-one numbers, up to rounding."""
+    keys = jax.random.split(jax.random.PRNGKey(3), 5)
+    one = run(TINY, keys, progress=False, stop_when_solved=False)
+    vmapped = run(TINY, keys, progress=False, stop_when_solved=False, vmap_width=width)
+    assert vmapped.layout.width == (2 if width else 3) and one.layout.width == 1
+    np.testing.assert_array_equal(vmapped.run_steps, one.run_steps)
+    np.testing.assert_allclose(vmapped.log.metrics["critic_loss"], one.log.metrics["critic_loss"], rtol=1e-3, atol=1e-6)
+    assert not np.allclose(one.log.metrics["critic_loss"][0], one.log.metrics["critic_loss"][4])  # distinct runs, in order
+
+
 def test_episode_bookkeeping_matches_the_host_side_summary():
     c = TINY.replace(total_steps=2500, learning_starts=2500)  # random play: many short episodes
     carry, log = jax.jit(make_train(c))(jax.random.PRNGKey(0))
