@@ -221,6 +221,25 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, repla
     chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.replay), jax.tree.map(np.asarray, whole.carry.replay))
 
 
+def test_a_run_set_padded_over_the_devices_resumes(tmp_path):
+    """3 runs on 2 devices (padded to 4): the checkpoint holds the 3 runs, and resuming lays
+    them out again (the stacked runner compared them against its padded state and refused)."""
+    keys = jax.random.split(jax.random.PRNGKey(4), 3)
+    whole = run(TINY, keys, progress=False, stop_when_solved=False)
+
+    def stop_after_two(chunk):
+        if chunk.steps_done == 200:
+            raise KeyboardInterrupt
+
+    path = tmp_path / "ckpt.npz"
+    with pytest.raises(KeyboardInterrupt):
+        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, on_chunk=stop_after_two)
+    resumed = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
+    assert resumed.resumed_from == 200 and resumed.carry.step.shape == (3,)
+    chex.assert_trees_all_equal(resumed.log, whole.log)
+    chex.assert_trees_all_equal(resumed.carry, whole.carry)
+
+
 def test_ctrl_c_inside_a_chunk_keeps_the_last_checkpoint_to_resume_from(tmp_path, monkeypatch, capsys):
     """Interrupted while a chunk runs, the state it started from was donated to it and is
     gone: the run says so, keeps the checkpoint written after the chunk before, and resuming
