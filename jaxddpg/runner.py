@@ -121,11 +121,11 @@ def fingerprint(config: Config, keys, hyper) -> str:
 
 @dataclass
 class _Progress:
-    """Where a run set stands between chunks: its state on the devices (one per slot,
-    ``_Layout``), the host logs of the chunks run so far, their greedy evaluations ((score, step), each (runs,)), and the env
-    steps done."""
+    """Where a run set stands between chunks: its state on the devices (one Carry per slot,
+    ``_Layout``), the host logs of the chunks run so far, their greedy evaluations ((score,
+    step), each (runs,)), and the env steps done."""
 
-    carry: Carry
+    carry: list
     logs: list
     evals: list
     steps_done: int
@@ -162,9 +162,10 @@ def _log_from_arrays(arrays: dict[str, np.ndarray]) -> tuple[StepLog, list]:
 
 class ChunkReport(NamedTuple):
     """What ``run``'s ``on_chunk`` callback receives after each chunk: env steps done so far;
-    the state without its replay buffers (host numpy, (runs, ...)); this chunk's log (host numpy, (runs, steps, ...)); the
-    greedy evaluation after it ((runs,) scores and env steps); each run's env steps in this
-    chunk and the chunk's wall-clock seconds; the runs' traced hyperparameters (runs,)."""
+    the state without its replay buffers (host numpy, (runs, ...)); this chunk's log (host
+    numpy, (runs, steps, ...)); the greedy evaluation after it ((runs,) scores and env
+    steps); each run's env steps in this chunk and the chunk's wall-clock seconds; the runs'
+    traced hyperparameters (runs,)."""
 
     steps_done: int
     carry: Carry
@@ -213,6 +214,10 @@ class _Layout(NamedTuple):
         x = np.stack([to_host(part) for part in parts])
         x = x.reshape(self.slots, self.devices, self.width, *x.shape[2:]).swapaxes(0, 1)
         return x.reshape(self.padded, *x.shape[3:])[: self.runs]
+
+    def field(self, slots: list, name: str) -> np.ndarray:
+        """One Carry field of every run, (runs, ...) numpy, from the per-slot states."""
+        return self.join([getattr(c, name) for c in slots])
 
     def host(self, slots: list):
         """A pytree of per-slot states as one of (runs, ...) numpy arrays."""
@@ -315,7 +320,7 @@ def run(
     state = _chunk_loop(config, p, state, stop_when_solved, progress, checkpoint, checkpoint_every, on_chunk)
     log = _joined(state.logs) if state.logs else None
     greedy_score, greedy_step = _evals(state.evals, p.runs)
-    field = lambda name: p.layout.join([getattr(c, name) for c in state.carry])
+    field = functools.partial(p.layout.field, state.carry)
     return RunResult(
         slots=state.carry,
         layout=p.layout,
@@ -339,28 +344,27 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
     runs, length, layout = p.runs, _chunk_length(config), p.layout
     bar = tqdm(total=config.total_steps, initial=state.steps_done, unit="step", disable=not progress, dynamic_ncols=True)
     chunk_start, chunks_run = time.perf_counter(), 0
-    field = lambda slots, name: layout.join([getattr(c, name) for c in slots])
-    run_steps = field(state.carry, "step")
+    run_steps = layout.field(state.carry, "step")
     chunk = p.program.chunk(length, p.shapes)
     try:
-        while state.steps_done < config.total_steps and not (stop_when_solved and np.all(field(state.carry, "solved_episode") >= 0)):
+        while state.steps_done < config.total_steps and not (stop_when_solved and np.all(layout.field(state.carry, "solved_episode") >= 0)):
             ran = min(length, config.total_steps - state.steps_done)  # a last, shorter chunk skips its tail
             outs = [chunk(c, h, *lim) for c, h, lim in zip(state.carry, p.hyper, p.limits)]  # dispatched together
             carry = [o[0] for o in outs]
             log = jax.tree.map(lambda *xs: layout.join(xs)[:, :ran], *[o[1] for o in outs])
-            steps = field(carry, "step")
+            steps = layout.field(carry, "step")
             evaluation = (layout.join([o[2] for o in outs]), steps)
             state = _Progress(carry, state.logs + [log], state.evals + [evaluation], state.steps_done + ran)
             chunks_run += 1
             now = time.perf_counter()
             stepped, run_steps = steps - run_steps, steps
-            episodes, recent = field(carry, "episodes"), field(carry, "recent")
+            episodes, recent = layout.field(carry, "episodes"), layout.field(carry, "recent")
             bar.update(ran)
             bar.set_postfix(
                 episodes=int(episodes.min()),
                 avg100=f"{float(np.median(jax.vmap(window_average)(recent, episodes))):.3f}",
                 greedy=f"{float(np.median(evaluation[0])):.2f}",
-                solved=f"{int((field(carry, 'solved_episode') >= 0).sum())}/{runs}",
+                solved=f"{int((layout.field(carry, 'solved_episode') >= 0).sum())}/{runs}",
                 steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
             )
             seconds, chunk_start = now - chunk_start, now

@@ -53,7 +53,7 @@ class Args:
     progress: bool = True
     """Show a progress bar."""
     one_core: bool = True
-    """Keep the run on one CPU core, the idlest, with one XLA device (a lone run is ~15%
+    """Keep the run on one CPU core, the idlest, with one XLA device (a lone run is ~20%
     faster when its operations do not hop between cores; jaxddpg.devices.keep_to_one_core).
     Turn off to let other work share the cores freely."""
     compile_cache: bool = True

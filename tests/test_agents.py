@@ -201,21 +201,26 @@ def test_same_seed_same_numbers_and_chunks_equal_one_long_scan(algorithm, replay
     assert len(_Program.get(c, runs_sharding(2)[0], 1)._compiled) == 2  # one program per chunk length, none retraced
 
 
-@pytest.mark.parametrize("algorithm, replay_kind", LEARNERS)
-def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, replay_kind, tmp_path):
-    c = TINY.replace(algorithm=algorithm, replay=replay_kind)
-    keys = jax.random.split(jax.random.PRNGKey(4), 2)
+def _interrupted_and_resumed(c: Config, keys, path):
+    """(the uninterrupted run set, the same set stopped by Ctrl-C after 2 chunks and resumed
+    from its checkpoint at ``path``)."""
     whole = run(c, keys, progress=False, stop_when_solved=False)
 
     def stop_after_two(chunk):
         if chunk.steps_done == 200:
             raise KeyboardInterrupt
 
-    path = tmp_path / "ckpt.npz"
     with pytest.raises(KeyboardInterrupt):
         run(c, keys, progress=False, stop_when_solved=False, checkpoint=path, on_chunk=stop_after_two)
     resumed = run(c, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
     assert resumed.resumed_from == 200
+    return whole, resumed
+
+
+@pytest.mark.parametrize("algorithm, replay_kind", LEARNERS)
+def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, replay_kind, tmp_path):
+    c = TINY.replace(algorithm=algorithm, replay=replay_kind)
+    whole, resumed = _interrupted_and_resumed(c, jax.random.split(jax.random.PRNGKey(4), 2), tmp_path / "ckpt.npz")
     chex.assert_trees_all_equal(resumed.log, whole.log)
     chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.agent), jax.tree.map(np.asarray, whole.carry.agent))
     chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.replay), jax.tree.map(np.asarray, whole.carry.replay))
@@ -224,18 +229,8 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, repla
 def test_a_run_set_padded_over_the_devices_resumes(tmp_path):
     """3 runs on 2 devices (padded to 4): the checkpoint holds the 3 runs, and resuming lays
     them out again (the stacked runner compared them against its padded state and refused)."""
-    keys = jax.random.split(jax.random.PRNGKey(4), 3)
-    whole = run(TINY, keys, progress=False, stop_when_solved=False)
-
-    def stop_after_two(chunk):
-        if chunk.steps_done == 200:
-            raise KeyboardInterrupt
-
-    path = tmp_path / "ckpt.npz"
-    with pytest.raises(KeyboardInterrupt):
-        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, on_chunk=stop_after_two)
-    resumed = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
-    assert resumed.resumed_from == 200 and resumed.carry.step.shape == (3,)
+    whole, resumed = _interrupted_and_resumed(TINY, jax.random.split(jax.random.PRNGKey(4), 3), tmp_path / "ckpt.npz")
+    assert resumed.carry.step.shape == (3,)
     chex.assert_trees_all_equal(resumed.log, whole.log)
     chex.assert_trees_all_equal(resumed.carry, whole.carry)
 
