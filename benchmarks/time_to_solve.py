@@ -8,7 +8,7 @@ solved. Unsolved runs count as +inf in the median and quartiles. Writes
 benchmarks/results/time_to_solve.json and time_to_solve.png.
 
     python -m benchmarks.time_to_solve [--seeds 8] [--total-steps 100000] [--algorithm ddpg]
-    python -m benchmarks.time_to_solve --wall --seeds 16 [--presets default fast]
+    python -m benchmarks.time_to_solve --wall --seeds 16 [--first-seed 16] [--presets default fast]
 
 ``--wall`` instead times ``python -m jaxddpg.train`` processes, from each process's start
 (interpreter, imports and compile included) to its solve, with a cold and a warm compile
@@ -80,7 +80,7 @@ def _train(seed: int, preset: str | None, cache: Path, out: Path, core: int | No
     return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
-def wall_clock(preset: str | None, seeds: int, warm: bool, total_steps: int, workdir: Path) -> list[dict]:
+def wall_clock(preset: str | None, seeds: range, warm: bool, total_steps: int, workdir: Path) -> list[dict]:
     """``python -m jaxddpg.train`` per seed as a fresh process, one per core at a time (pinned
     with taskset where it exists): seconds from the process's start to its solve
     (``process_seconds_to_solve``). Cold: each process gets an empty compile cache; warm:
@@ -89,7 +89,7 @@ def wall_clock(preset: str | None, seeds: int, warm: bool, total_steps: int, wor
     shared = workdir / f"cache-{preset or 'default'}"
     if warm:
         _train(10_000, preset, shared, workdir / f"fill-{preset or 'default'}", 0, total_steps).wait()
-    records, pending = [], list(range(seeds))
+    records, pending = [], list(seeds)
     running: dict[int, tuple] = {}
     while pending or running:
         for core in range(cores):
@@ -118,7 +118,7 @@ def wall_main(args) -> None:
             name = None if preset == "default" else preset
             steps = args.total_steps if name is None else min(args.total_steps, 40_000)
             for warm in (False, True):
-                records = wall_clock(name, args.seeds, warm, steps, Path(tmp))
+                records = wall_clock(name, range(args.first_seed, args.first_seed + args.seeds), warm, steps, Path(tmp))
                 secs = censored_quantiles([r["process_seconds_to_solve"] for r in records])
                 compile_s = float(np.median([r["compile_seconds"] for r in records]))
                 label = f"{preset}, {'warm' if warm else 'cold'} cache"
@@ -128,13 +128,15 @@ def wall_main(args) -> None:
                 rows.append([label, f"{sum(r['solved_episode'] is not None for r in records)}/{len(records)}",
                              fmt(secs["median"]), f"{fmt(secs['q25'])}-{fmt(secs['q75'])}", f"{compile_s:.1f}"])
                 print(rows[-1], flush=True)
-    write("time_to_solve_wall", {"seeds": args.seeds, "total_steps": args.total_steps, "settings": results})
+    write("time_to_solve_wall", {"seeds": args.seeds, "first_seed": args.first_seed, "total_steps": args.total_steps, "settings": results})
     print(table(["setting", "solved", "median s from process start to solve", "IQR", "median compile s"], rows))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=8)
+    parser.add_argument("--first-seed", type=int, default=0, help="--wall: seeds first-seed .. first-seed + seeds - 1 "
+                        "(seeds a preset was not chosen on)")
     parser.add_argument("--group", type=count, default=None, help="runs trained together (default: the device count)")
     parser.add_argument("--total-steps", type=count, default=100_000)
     parser.add_argument("--max-episodes", type=count, default=2000, help="a solve later than this counts as a failure")
@@ -143,6 +145,8 @@ def main() -> None:
                         "cold and warm compile cache, for --presets (writes time_to_solve_wall.json)")
     parser.add_argument("--presets", nargs="+", choices=["default", "fast"], default=["default", "fast"])
     args = parser.parse_args()
+    if args.first_seed < 0:
+        parser.error(f"--first-seed {args.first_seed}: must be >= 0")
     if args.wall:
         return wall_main(args)
     config = Config(algorithm=args.algorithm, total_steps=args.total_steps)

@@ -169,9 +169,10 @@ WRITEUP_HYPERPARAMETERS = {"lr_actor": 5e-4, "tau": 1e-3, "ou_sigma": 0.2, "weig
 """The write-up's values where the defaults differ: ``Config(**WRITEUP_HYPERPARAMETERS)``.
 It learned once the buffer held one batch (512 transitions: 256 env steps)."""
 
-FAST = {"num_envs": 16, "chunk_steps": 1_000}
+FAST = {"num_envs": 16, "batch_size": 384, "chunk_steps": 1_000}
 """``--preset fast``: the fastest wall-clock to solve found on 2 CPU cores
-(``benchmarks.fast_frontier``): many envs per seed, episodes finishing in parallel, and short
+(``benchmarks.fast_frontier``): many envs per seed, episodes finishing in parallel, a batch
+of 384 (each update ~1.3x cheaper than 512, for about as many updates to solve), and short
 chunks so a run stops soon after it solves."""
 
 PRESETS = {"fast": FAST}

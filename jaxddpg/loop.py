@@ -150,7 +150,6 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
     """The scanned training step of ``c`` with the parts ``build`` gives."""
     env, task, spec, agent = build(c, agent, env, task)
     vec = make_vec_env(c.num_envs, env)
-    rows = c.buffer_size // spec.num_agents
     prioritized = c.replay == "prioritized"
 
     def init(key: jax.Array, hyper=None) -> Carry:
@@ -158,7 +157,7 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
         k_agent, k_env, k_run = jax.random.split(key, 3)
         return Carry(
             agent=agent.init(k_agent),
-            replay=replay.init(rows, spec.num_agents, spec.obs_size, spec.action_size, agent.unit, prioritized),
+            replay=empty_replay(c, spec, agent),
             env_state=vec.reset(k_env),
             key=k_run,
             step=jnp.int32(0),
@@ -287,9 +286,16 @@ def make_train(c: Config, agent: Agent | None = None, env=None, task: Task | Non
     return train
 
 
+def empty_replay(c: Config, spec: Spec, agent: Agent) -> replay.Replay:
+    """The empty replay buffer a run of ``c`` starts with."""
+    rows = c.buffer_size // spec.num_agents
+    return replay.init(rows, spec.num_agents, spec.obs_size, spec.action_size, agent.unit, c.replay == "prioritized")
+
+
 @cache
 def replay_bytes(c: Config) -> int:
-    """Memory of one seed's replay buffer, from its shapes (``jax.eval_shape``, nothing
-    allocated; kept per config, as the CLIs ask for it several times before training)."""
-    carry = jax.eval_shape(make_chunks(c).init, jax.random.PRNGKey(0))
-    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(carry.replay))
+    """Memory of one seed's replay buffer, from its shapes (``jax.eval_shape`` of the buffer
+    alone: nothing allocated, and no trace of the networks or the env; kept per config, as
+    the CLIs ask for it several times before training)."""
+    _, _, spec, agent = build(c)
+    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(jax.eval_shape(lambda: empty_replay(c, spec, agent))))

@@ -6,6 +6,9 @@ Under a fixed budget a run that never solves is right-censored at its own last e
 second): it would have needed more than that. The Kaplan-Meier estimator (``scipy.stats.ecdf``
 on ``CensoredData``) uses each run for as long as it was observed; a median from it exists
 once the estimated share still unsolved falls to one half.
+
+scipy.stats is imported where it is used: it takes ~0.2 s to import, and ``train`` reads
+these statistics only after training, so its start stays shorter.
 """
 from __future__ import annotations
 
@@ -13,7 +16,6 @@ import warnings
 from typing import NamedTuple
 
 import numpy as np
-from scipy import stats
 
 CONFIDENCE = 0.95
 RESAMPLES = 2000
@@ -55,6 +57,8 @@ def kaplan_meier(times, solved) -> Survival:
         t = np.unique(times)
         one = np.ones(len(t))
         return Survival(t, one, one, one, None, None, None)
+    from scipy import stats
+
     sf = stats.ecdf(stats.CensoredData(uncensored=times[solved], right=times[~solved])).sf
     with warnings.catch_warnings():  # "undefined at some observations": where the estimate is 0 or 1
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -77,6 +81,8 @@ class Interval(NamedTuple):
 
 def iqm(values) -> float:
     """The interquartile mean: the mean of the middle 50% (25% trimmed from each end)."""
+    from scipy import stats
+
     return float(stats.trim_mean(np.asarray(values, float), 0.25))
 
 
@@ -90,6 +96,8 @@ def iqm_interval(values, seed: int = 0) -> Interval:
     value = iqm(x)
     if len(x) < 2 or np.ptp(x) == 0:
         return Interval(value, value if len(x) > 1 else None, value if len(x) > 1 else None)
+    from scipy import stats
+
     ci = stats.bootstrap((x,), lambda s, axis: stats.trim_mean(s, 0.25, axis=axis), confidence_level=CONFIDENCE,
                          n_resamples=RESAMPLES, method="percentile", rng=np.random.default_rng(seed)).confidence_interval
     return Interval(value, float(ci.low), float(ci.high))
