@@ -16,14 +16,18 @@ checkpoint hook it offers instead) and scored after training, off the clock; jax
 greedy evaluation after each chunk stays on its clock.
 
 No JaxMARL IPPO or MAPPO runs here: JaxMARL ships them as scripts in its repository, not in
-the pip package, so none is installable. Writes benchmarks/results/peers.json.
+the pip package, so none is installable. Writes benchmarks/results/peers.json: the learners
+this run trained (``--peers``), and those of the file's earlier run with the same seeds that
+it did not (each keeps its budget and the machine and date it ran on).
 
-    python -m benchmarks.peers [--seeds 4] [--steps ppo=2250000 sac=75000 jaxddpg-fast=70000 jaxddpg=85000]
+    python -m benchmarks.peers [--seeds 4] [--peers ppo sac jaxddpg-fast jaxddpg]
+                               [--steps ppo=2250000 sac=75000 jaxddpg-fast=90000 jaxddpg=85000]
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import time
 import types
 
@@ -37,7 +41,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import count, table, write  # noqa: E402
+from benchmarks.common import RESULTS, count, machine, table, write  # noqa: E402
 from envs.adapters.brax import TennisJoint, device_put_replicated_shim  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
 from envs.tennis import Tennis  # noqa: E402
@@ -47,7 +51,7 @@ from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
 TASK = ENVS["tennis"].task
-BUDGETS = {"ppo": 2_250_000, "sac": 75_000, "jaxddpg-fast": 70_000, "jaxddpg": 85_000}  # ~120 s each on 2 cores
+BUDGETS = {"ppo": 2_250_000, "sac": 75_000, "jaxddpg-fast": 90_000, "jaxddpg": 85_000}  # ~100-120 s each on 2 cores
 EVALS = 12
 EPISODES = 100
 PPO = dict(episode_length=1000, num_envs=128, batch_size=256, num_minibatches=8, unroll_length=20, num_updates_per_batch=4,
@@ -165,8 +169,17 @@ def main() -> None:
                      ", ".join(f"{b:.2f}" for b in best),
                      fmt([r.get("summary", {}).get("solved_episode") for r in runs]),
                      fmt([r.get("summary", {}).get("seconds_to_solve") for r in runs])])
+    budgets = {peer: budgets[peer] for peer in args.peers}
+    measured = {peer: machine() for peer in args.peers}
+    path = RESULTS / "peers.json"
+    previous = json.loads(path.read_text()) if path.exists() else {}
+    if previous.get("seeds") == args.seeds:  # keep the learners this run did not train
+        for peer, runs in previous["results"].items():
+            if peer not in results:
+                results[peer], budgets[peer] = runs, previous["budgets"][peer]
+                measured[peer] = previous.get("measured", {}).get(peer, previous["machine"])
     write("peers", {"budgets": budgets, "seeds": args.seeds, "episodes_per_evaluation": EPISODES, "ppo": PPO, "sac": SAC,
-                    "results": results})
+                    "results": results, "measured": measured})
     print(table(["learner", "greedy 100-episode avg >= 0.5", "s to greedy 0.5", "s to greedy 2.0", "best greedy avg",
                  "episodes to solve (training)", "s to solve (training)"], rows))
 

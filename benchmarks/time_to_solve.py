@@ -45,12 +45,13 @@ from jaxddpg.stats import censored_quantiles  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
 
-def measure(config: Config, seeds: int, group: int, max_episodes: int) -> tuple[list[dict], list[np.ndarray], dict]:
-    """Per-run records (seeds 0..seeds-1), their moving averages, and the summary."""
+def measure(config: Config, seeds: int, group: int, max_episodes: int, first_seed: int = 0
+            ) -> tuple[list[dict], list[np.ndarray], dict]:
+    """Per-run records (seeds first_seed .. first_seed + seeds - 1), their moving averages, and the summary."""
     task = task_of(config)
     records, curves = [], []
-    for start in range(0, seeds, group):
-        ids = list(range(start, min(start + group, seeds)))
+    for start in range(first_seed, first_seed + seeds, group):
+        ids = list(range(start, min(start + group, first_seed + seeds)))
         result = run(config, np.stack([jax.random.PRNGKey(s) for s in ids]), progress=True)
         for i, seed in enumerate(ids):
             s, scores, _ = result.summary_of(i, task)
@@ -135,8 +136,8 @@ def wall_main(args) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=8)
-    parser.add_argument("--first-seed", type=int, default=0, help="--wall: seeds first-seed .. first-seed + seeds - 1 "
-                        "(seeds a preset was not chosen on)")
+    parser.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1 (for "
+                        "seeds a preset was not chosen on)")
     parser.add_argument("--group", type=count, default=None, help="runs trained together (default: the device count)")
     parser.add_argument("--total-steps", type=count, default=100_000)
     parser.add_argument("--max-episodes", type=count, default=2000, help="a solve later than this counts as a failure")
@@ -150,7 +151,7 @@ def main() -> None:
     if args.wall:
         return wall_main(args)
     config = Config(algorithm=args.algorithm, total_steps=args.total_steps)
-    records, curves, summary = measure(config, args.seeds, args.group or jax.device_count(), args.max_episodes)
+    records, curves, summary = measure(config, args.seeds, args.group or jax.device_count(), args.max_episodes, args.first_seed)
     name = "time_to_solve" if args.algorithm == "ddpg" else f"time_to_solve_{args.algorithm}"
     write(name, {"config": config_dict(config), "max_episodes": args.max_episodes, "summary": summary, "runs": records})
     plot_run_averages(RESULTS / f"{name}.png", curves, [f"seed {r['seed']}: {r['solved_episode'] or 'unsolved'}" for r in records],

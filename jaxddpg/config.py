@@ -192,6 +192,12 @@ def check_count(flag: str, value, low: int = 1) -> None:
         raise ValueError(f"{flag}={value!r}: must be an integer >= {low}")
 
 
+def check_seconds(flag: str, value) -> None:
+    """Refuses a duration that is not a finite number of seconds >= 0, naming the flag."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{flag}={value!r}: must be a finite number of seconds >= 0")
+
+
 def validate(c: Config) -> None:
     """Raises ValueError naming the first bad field."""
     ints = {

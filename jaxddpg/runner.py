@@ -29,7 +29,7 @@ from jaxddpg import checkpoint as ckpt
 from jaxddpg import compile_cache
 
 from jaxddpg.agents import AGENTS
-from jaxddpg.config import Config
+from jaxddpg.config import Config, check_count, check_seconds
 from jaxddpg.devices import default_vmap_width, runs_sharding
 from jaxddpg.episodes import summarise
 from jaxddpg.loop import Carry, StepLog, make_chunks, replay_bytes, window_average
@@ -287,6 +287,7 @@ def run(
     progress: bool = True,
     checkpoint: Path | None = None,
     checkpoint_every: int = 1,
+    checkpoint_seconds: float = 0.0,
     resume: bool = False,
     vmap_width: int | None | str = "auto",
     on_chunk: Callable[[ChunkReport], None] | None = None,
@@ -297,17 +298,19 @@ def run(
     leading runs axis. With ``stop_when_solved`` each run stops after the env step in which
     it solved (its log ends there: ``RunResult.log_of``), and the set stops once all have.
     Every chunk has ``min(chunk_steps, total_steps)`` steps, so one program is compiled.
-    checkpoint: a file to save the full state to every ``checkpoint_every`` chunks (and on
-    Ctrl-C); with ``resume`` an existing one is loaded first, and the run continues bit for
-    bit as if it had never stopped.
+    checkpoint: a file to save the full state to every ``checkpoint_every`` chunks, but no
+    sooner than ``checkpoint_seconds`` after the last save, and at the end (and on Ctrl-C);
+    with ``resume`` an existing one is loaded first, and the run continues bit for bit as if
+    it had never stopped. A save copies and writes the whole state, replay included: with
+    short chunks, saving after each one took as long as the training.
     vmap_width: how many of a device's runs step together under ``vmap``; the rest go one
     slot after another (``_Layout``). None vmaps them all (GPUs); 1 runs them one by one,
     which on CPU is as fast and gives every run the same numbers whatever the device layout
     ("auto": 1 on CPU, None elsewhere).
     on_chunk: called with a ``ChunkReport`` after every chunk (tracking, probes).
     """
-    if checkpoint_every < 1:
-        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
+    check_count("checkpoint_every", checkpoint_every)
+    check_seconds("checkpoint_seconds", checkpoint_seconds)
     keys = np.asarray(keys)
     check_memory(config, keys.shape[0])
     start = time.perf_counter()
@@ -317,7 +320,8 @@ def run(
     if state.steps_done < config.total_steps:
         p.program.chunk(_chunk_length(config), p.shapes)
     compile_seconds = time.perf_counter() - start  # placing and compiling (init runs in a blink)
-    state = _chunk_loop(config, p, state, stop_when_solved, progress, checkpoint, checkpoint_every, on_chunk)
+    state = _chunk_loop(config, p, state, stop_when_solved, progress, _Saves(checkpoint, checkpoint_every, checkpoint_seconds),
+                        on_chunk)
     log = _joined(state.logs) if state.logs else None
     greedy_score, greedy_step = _evals(state.evals, p.runs)
     field = functools.partial(p.layout.field, state.carry)
@@ -337,13 +341,23 @@ def run(
     )
 
 
-def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solved: bool, progress: bool,
-                checkpoint: Path | None, checkpoint_every: int, on_chunk) -> _Progress:
+class _Saves(NamedTuple):
+    """Where the chunk loop saves the state (None: nowhere), after every ``every`` chunks and
+    no sooner than ``seconds`` after the last save."""
+
+    path: Path | None
+    every: int
+    seconds: float
+
+
+def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solved: bool, progress: bool, saves: _Saves,
+                on_chunk) -> _Progress:
     """Runs chunks until the budget is spent (or every run solved): progress bar, checkpoints,
-    and a last checkpoint on Ctrl-C."""
-    runs, length, layout = p.runs, _chunk_length(config), p.layout
+    and a last checkpoint at the end and on Ctrl-C."""
+    runs, length, layout, checkpoint = p.runs, _chunk_length(config), p.layout, saves.path
     bar = tqdm(total=config.total_steps, initial=state.steps_done, unit="step", disable=not progress, dynamic_ncols=True)
-    chunk_start, chunks_run = time.perf_counter(), 0
+    chunk_start = saved_at = time.perf_counter()
+    unsaved = 0  # chunks run since the last save
     run_steps = layout.field(state.carry, "step")
     chunk = p.program.chunk(length, p.shapes)
     try:
@@ -355,7 +369,7 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
             steps = layout.field(carry, "step")
             evaluation = (layout.join([o[2] for o in outs]), steps)
             state = _Progress(carry, state.logs + [log], state.evals + [evaluation], state.steps_done + ran)
-            chunks_run += 1
+            unsaved += 1
             now = time.perf_counter()
             stepped, run_steps = steps - run_steps, steps
             episodes, recent = layout.field(carry, "episodes"), layout.field(carry, "recent")
@@ -368,8 +382,9 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                 steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
             )
             seconds, chunk_start = now - chunk_start, now
-            if checkpoint is not None and chunks_run % checkpoint_every == 0:
+            if checkpoint is not None and unsaved >= saves.every and now - saved_at >= saves.seconds:
                 _save(p, state, checkpoint)
+                saved_at, unsaved = time.perf_counter(), 0
             if on_chunk is not None:
                 small = layout.host([c.replace(replay=None) for c in carry])
                 on_chunk(ChunkReport(state.steps_done, small, log, evaluation, stepped, seconds, layout.host(p.hyper)))
@@ -384,7 +399,7 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
         raise
     finally:
         bar.close()
-    if checkpoint is not None and chunks_run % checkpoint_every:
+    if checkpoint is not None and unsaved:
         _save(p, state, checkpoint)
     return state
 

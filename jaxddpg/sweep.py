@@ -29,7 +29,7 @@ from jax.experimental import multihost_utils
 
 from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count
+from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count, check_seconds
 from jaxddpg.devices import use_cpu_cores
 from jaxddpg.loop import task_of
 from jaxddpg.grid import Group, expand, parse_grid, runs_of
@@ -86,6 +86,11 @@ class Args:
     (default: every run uses its full budget, so the post-solve stability is measured)."""
     checkpoint_every: int = 1
     """Save the running group's full state every this many chunks."""
+    checkpoint_seconds: float = 60.0
+    """...but no sooner than this many seconds after the last save (0: every --checkpoint-every
+    chunks). A save copies and writes the whole state, replay buffer included; with
+    --preset fast's 1,000-step chunks, saving after each one doubled a run's time. A killed
+    run resumes from its last save; Ctrl-C between chunks saves first."""
     force: bool = False
     """Start afresh in an --out folder that holds another sweep's files."""
     progress: bool = True
@@ -109,6 +114,7 @@ def check_args(args: Args) -> None:
                              ("--process-id", args.process_id, 0)):
         if value is not None:
             check_count(flag, value, low)
+    check_seconds("--checkpoint-seconds", args.checkpoint_seconds)
     if args.process_id >= args.num_processes:
         raise ValueError(f"--process-id={args.process_id}: must be below --num-processes={args.num_processes}")
 
@@ -150,7 +156,8 @@ def _run_group(g: Group, spec: dict, out: Path, args: Args, tracker=None) -> dic
     names = [", ".join(f"{k}={v}" for k, v in rows_format(g.static | s).items()) or "default" for s in g.settings]
     on_chunk = tracker.runs([f"{n}/seed{i}" for n in names for i in range(seeds)]) if tracker else None
     result = run(g.config, keys, hyper, stop_when_solved=spec["stop_when_solved"], progress=args.progress,
-                 checkpoint=out / "groups" / f"g{g.index}.ckpt.npz", checkpoint_every=args.checkpoint_every, resume=True,
+                 checkpoint=out / "groups" / f"g{g.index}.ckpt.npz", checkpoint_every=args.checkpoint_every,
+                 checkpoint_seconds=args.checkpoint_seconds, resume=True,
                  on_chunk=on_chunk)
     rows, scores = [], []
     task = task_of(g.config)

@@ -2,8 +2,9 @@
 
 Every Config field is a flag (``--algorithm maddpg``, ``--lr-actor 1e-3``, ``--hidden 128
 128``...). Writes results.json, scores.csv, scores.png and the networks into ``--out``. The full training state
-is checkpointed to ``--out``/checkpoint.npz every ``--checkpoint-every`` chunks (and on
-Ctrl-C); ``--resume DIR`` continues a stopped run bit for bit.
+is checkpointed to ``--out``/checkpoint.npz every ``--checkpoint-every`` chunks, at most
+once a minute (``--checkpoint-seconds``), and on Ctrl-C; ``--resume DIR`` continues a
+stopped run bit for bit.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ import tyro
 
 from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import PRESETS, Config, check_count
+from jaxddpg.config import PRESETS, Config, check_count, check_seconds
 from jaxddpg.devices import keep_to_one_core, use_cpu_cores
 from jaxddpg.episodes import episode_returns
 from jaxddpg.loop import build, replay_bytes, task_of
@@ -46,6 +47,11 @@ class Args:
     """Continue the stopped run in this folder (its saved config and seed; other flags must match)."""
     checkpoint_every: int = 1
     """Save the full training state every this many chunks (of --chunk-steps env steps)."""
+    checkpoint_seconds: float = 60.0
+    """...but no sooner than this many seconds after the last save (0: every --checkpoint-every
+    chunks). A save copies and writes the whole state, replay buffer included; with
+    --preset fast's 1,000-step chunks, saving after each one doubled a run's time. A killed
+    run resumes from its last save; Ctrl-C between chunks saves first."""
     full_budget: bool = False
     """Keep training to --total-steps after solving (default: stop right after the env step that solves)."""
     force: bool = False
@@ -68,6 +74,7 @@ def _start(args: Args) -> tuple[Config, int, Path]:
     """(config, seed, out folder) of a new run, or of the stopped run that --resume names."""
     check_count("--seed", args.seed, 0)
     check_count("--checkpoint-every", args.checkpoint_every, 1)
+    check_seconds("--checkpoint-seconds", args.checkpoint_seconds)
     if args.resume is None:
         out = args.out or Path("runs") / f"train-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
         out = artifacts.prepare_out(out, args.force)
@@ -140,7 +147,8 @@ def main(argv: list[str] | None = None) -> dict:
     try:
         tracker = tracking.make(args.track, out, {"seed": seed, "preset": args.preset, **artifacts.config_dict(c)})
         result = run(c, jax.random.PRNGKey(seed)[None], stop_when_solved=not args.full_budget, progress=args.progress,
-                     checkpoint=checkpoint, checkpoint_every=args.checkpoint_every, resume=args.resume is not None,
+                     checkpoint=checkpoint, checkpoint_every=args.checkpoint_every,
+                     checkpoint_seconds=args.checkpoint_seconds, resume=args.resume is not None,
                      on_chunk=tracker.runs([""]) if tracker else None)
     except (ckpt.CheckpointError, MemoryError, ImportError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -15,6 +15,7 @@ from jaxddpg.config import Config
 from jaxddpg.loop import make_train
 from jaxddpg.devices import runs_sharding
 from jaxddpg.episodes import episodes
+from jaxddpg import runner
 from jaxddpg.runner import _Program, run
 
 ALGORITHMS = list(AGENTS)
@@ -233,6 +234,18 @@ def test_a_run_set_padded_over_the_devices_resumes(tmp_path):
     assert resumed.carry.step.shape == (3,)
     chex.assert_trees_all_equal(resumed.log, whole.log)
     chex.assert_trees_all_equal(resumed.carry, whole.carry)
+
+
+@pytest.mark.parametrize("seconds, saves", [(0.0, [100, 200, 300]), (1e9, [300])])
+def test_checkpoints_wait_checkpoint_seconds_between_saves_and_the_end_always_saves(seconds, saves, tmp_path, monkeypatch):
+    """A save after every chunk, or with a long interval none until the run's end."""
+    real, saved = runner._save, []
+    monkeypatch.setattr(runner, "_save", lambda p, progress, path: (saved.append(progress.steps_done), real(p, progress, path)))
+    keys = jax.random.split(jax.random.PRNGKey(4), 2)
+    run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=tmp_path / "ckpt.npz", checkpoint_seconds=seconds)
+    assert saved == saves
+    again = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=tmp_path / "ckpt.npz", resume=True)
+    assert again.resumed_from == TINY.total_steps
 
 
 def test_ctrl_c_inside_a_chunk_keeps_the_last_checkpoint_to_resume_from(tmp_path, monkeypatch, capsys):

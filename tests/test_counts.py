@@ -66,9 +66,10 @@ TRAIN_BAD = [("--total-steps", "0", "total_steps"), ("--chunk-steps", "0", "chun
              ("--num-envs", "-4", "num_envs"), ("--batch-size", "0", "batch_size"), ("--buffer-size", "-1", "buffer_size"),
              ("--updates-per-step", "0", "updates_per_step"), ("--update-every", "0", "update_every"),
              ("--learning-starts", "-1", "learning_starts"), ("--max-episode-steps", "0", "max_episode_steps"),
-             ("--checkpoint-every", "0", "--checkpoint-every"), ("--seed", "-1", "--seed")]
+             ("--checkpoint-every", "0", "--checkpoint-every"), ("--checkpoint-seconds", "-1", "--checkpoint-seconds"),
+             ("--checkpoint-seconds", "inf", "--checkpoint-seconds"), ("--seed", "-1", "--seed")]
 SWEEP_BAD = [("--seeds", "0"), ("--seeds", "-2"), ("--total-steps", "0"), ("--total-steps", "-5"),
-             ("--checkpoint-every", "0"), ("--num-processes", "0"), ("--process-id", "-1")]
+             ("--checkpoint-every", "0"), ("--checkpoint-seconds", "-1.0"), ("--num-processes", "0"), ("--process-id", "-1")]
 EVALUATE_BAD = [("--episodes", "0"), ("--episodes", "-3"), ("--seed", "-1")]
 
 

@@ -61,7 +61,8 @@ def test_checkpoint_round_trip_keeps_the_previous_and_refuses_damage(tmp_path):
 
 
 TRAIN = [sys.executable, "-m", "jaxddpg.train", "--total-steps", "3000", "--chunk-steps", "250", "--learning-starts", "200",
-         "--buffer-size", "8192", "--batch-size", "64", "--hidden", "16", "16", "--norm", "none", "--full-budget", "--no-progress", "--seed", "3"]
+         "--buffer-size", "8192", "--batch-size", "64", "--hidden", "16", "16", "--norm", "none", "--full-budget", "--no-progress", "--seed", "3",
+         "--checkpoint-seconds", "0"]  # a save after every chunk, so the kill lands mid-run
 TIMING = ("wall_seconds", "compile_seconds", "env_steps_per_second", "resumed_from_step")
 
 

@@ -161,7 +161,7 @@ def test_a_sweep_over_two_processes_equals_the_one_process_sweep(tmp_path):
 def test_a_killed_sweep_resumes_mid_group_to_the_uninterrupted_results(tmp_path):
     grid = SMALL + ("tau=0.01,0.02",)
     cmd = [sys.executable, "-m", "jaxddpg.sweep", *[a for g in grid for a in ("--grid", g)], "--seeds", "2",
-           "--total-steps", "1500", "--no-progress", "--out", str(tmp_path / "cut")]
+           "--total-steps", "1500", "--no-progress", "--checkpoint-seconds", "0", "--out", str(tmp_path / "cut")]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt_file = tmp_path / "cut" / "groups" / "g0.ckpt.npz"
     deadline = time.time() + 240
