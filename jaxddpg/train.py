@@ -48,10 +48,11 @@ class Args:
     checkpoint_every: int = 1
     """Save the full training state every this many chunks (of --chunk-steps env steps)."""
     checkpoint_seconds: float = 60.0
-    """...but no sooner than this many seconds after the last save (0: every --checkpoint-every
-    chunks). A save copies and writes the whole state, replay buffer included; with
-    --preset fast's 1,000-step chunks, saving after each one doubled a run's time. A killed
-    run resumes from its last save; Ctrl-C between chunks saves first."""
+    """Save no sooner than this many seconds after the last save (0: after every
+    --checkpoint-every chunks), and at the end. A save copies and writes the whole state,
+    replay buffer included; with --preset fast's 1,000-step chunks, saving after each one
+    doubled a run's time. A killed run resumes from its last save; Ctrl-C between chunks
+    saves first."""
     full_budget: bool = False
     """Keep training to --total-steps after solving (default: stop right after the env step that solves)."""
     force: bool = False
