@@ -17,15 +17,20 @@ from jaxddpg.artifacts import atomic_write
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def count(text: str) -> int:
-    """argparse type for a count: an integer >= 1, or a clear error naming the value."""
+def count(text: str, low: int = 1) -> int:
+    """argparse type for a count: an integer >= ``low`` (1), or a clear error naming the value."""
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    if value < low:
+        raise argparse.ArgumentTypeError(f"{value} must be >= {low}")
     return value
+
+
+def seed_number(text: str) -> int:
+    """argparse type for a seed number: an integer >= 0."""
+    return count(text, 0)
 
 
 def machine() -> dict:
@@ -56,6 +61,12 @@ def median_time(fn, repeats: int) -> tuple[float, list[float]]:
         fn()
         times.append(time.perf_counter() - start)
     return statistics.median(times), times
+
+
+def read(name: str) -> dict | None:
+    """benchmarks/results/<name>.json as it stands, or None where there is none yet."""
+    path = RESULTS / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
 
 
 def write(name: str, payload: dict) -> Path:

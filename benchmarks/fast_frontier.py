@@ -15,7 +15,6 @@ A point is ENVSxUPDATES_PER_STEPxUPDATE_EVERYxBATCH.
 from __future__ import annotations
 
 import argparse
-import json
 
 from jaxddpg import compile_cache
 from jaxddpg.devices import use_cpu_cores
@@ -26,7 +25,7 @@ compile_cache.enable()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import RESULTS, count, machine, table, write  # noqa: E402
+from benchmarks.common import count, machine, read, seed_number, table, write  # noqa: E402
 from benchmarks.time_to_solve import measure  # noqa: E402
 from jaxddpg import Config  # noqa: E402
 from jaxddpg.stats import censored_quantiles  # noqa: E402
@@ -56,12 +55,10 @@ def merged(points: list[dict], previous: dict | None) -> list[dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=16)
-    parser.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
+    parser.add_argument("--first-seed", type=seed_number, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     parser.add_argument("--total-steps", type=count, default=40_000, help="vector env steps per run at most")
     parser.add_argument("--points", type=point, nargs="+", default=[point(p) for p in POINTS])
     args = parser.parse_args()
-    if args.first_seed < 0:
-        parser.error(f"--first-seed {args.first_seed}: must be >= 0")
     rows, results = [], []
     for p in args.points:
         config = Config(total_steps=args.total_steps, chunk_steps=1_000, eval_episodes=0, **p)
@@ -78,9 +75,7 @@ def main() -> None:
                      fmt(summary["median_episodes"]),
                      fmt(np.median([s for s in env_steps if s is not None])) if any(s is not None for s in env_steps) else "-"])
         print(rows[-1], flush=True)
-    path = RESULTS / "fast_frontier.json"
-    previous = json.loads(path.read_text()) if path.exists() else None
-    write("fast_frontier", {"total_steps": args.total_steps, "points": merged(results, previous)})
+    write("fast_frontier", {"total_steps": args.total_steps, "points": merged(results, read("fast_frontier"))})
     print(table(["envs x updates/step x every x batch", "solved", "median train s to solve", "IQR", "median episodes",
                  "median env steps"], rows))
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import time
 import types
 
@@ -41,7 +40,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import RESULTS, count, machine, table, write  # noqa: E402
+from benchmarks.common import count, machine, read, table, write  # noqa: E402
 from envs.adapters.brax import TennisJoint, device_put_replicated_shim  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
 from envs.tennis import Tennis  # noqa: E402
@@ -171,8 +170,7 @@ def main() -> None:
                      fmt([r.get("summary", {}).get("seconds_to_solve") for r in runs])])
     budgets = {peer: budgets[peer] for peer in args.peers}
     measured = {peer: machine() for peer in args.peers}
-    path = RESULTS / "peers.json"
-    previous = json.loads(path.read_text()) if path.exists() else {}
+    previous = read("peers") or {}
     if previous.get("seeds") == args.seeds:  # keep the learners this run did not train
         for peer, runs in previous["results"].items():
             if peer not in results:

@@ -35,7 +35,7 @@ compile_cache.enable()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import count, RESULTS, table, write  # noqa: E402
+from benchmarks.common import count, RESULTS, seed_number, table, write  # noqa: E402
 from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg import AGENTS, Config  # noqa: E402
 from jaxddpg.artifacts import config_dict  # noqa: E402
@@ -129,14 +129,15 @@ def wall_main(args) -> None:
                 rows.append([label, f"{sum(r['solved_episode'] is not None for r in records)}/{len(records)}",
                              fmt(secs["median"]), f"{fmt(secs['q25'])}-{fmt(secs['q75'])}", f"{compile_s:.1f}"])
                 print(rows[-1], flush=True)
-    write("time_to_solve_wall", {"seeds": args.seeds, "first_seed": args.first_seed, "total_steps": args.total_steps, "settings": results})
+    write("time_to_solve_wall", {"seeds": args.seeds, "first_seed": args.first_seed, "total_steps": args.total_steps,
+                                 "settings": results})
     print(table(["setting", "solved", "median s from process start to solve", "IQR", "median compile s"], rows))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=8)
-    parser.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1 (for "
+    parser.add_argument("--first-seed", type=seed_number, default=0, help="seeds first-seed .. first-seed + seeds - 1 (for "
                         "seeds a preset was not chosen on)")
     parser.add_argument("--group", type=count, default=None, help="runs trained together (default: the device count)")
     parser.add_argument("--total-steps", type=count, default=100_000)
@@ -146,8 +147,6 @@ def main() -> None:
                         "cold and warm compile cache, for --presets (writes time_to_solve_wall.json)")
     parser.add_argument("--presets", nargs="+", choices=["default", "fast"], default=["default", "fast"])
     args = parser.parse_args()
-    if args.first_seed < 0:
-        parser.error(f"--first-seed {args.first_seed}: must be >= 0")
     if args.wall:
         return wall_main(args)
     config = Config(algorithm=args.algorithm, total_steps=args.total_steps)
