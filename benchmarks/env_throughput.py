@@ -10,7 +10,11 @@ from __future__ import annotations
 
 import argparse
 
-import jax
+from jaxddpg.devices import unroll_threefry_on_cpu
+
+unroll_threefry_on_cpu()  # as the command lines run
+
+import jax  # noqa: E402
 import jax.numpy as jnp
 import numpy as np
 

@@ -17,9 +17,9 @@ from __future__ import annotations
 import argparse
 
 from jaxddpg import compile_cache
-from jaxddpg.devices import use_cpu_cores
+from jaxddpg.devices import set_up_process
 
-use_cpu_cores()
+set_up_process()
 compile_cache.enable()
 
 import jax  # noqa: E402

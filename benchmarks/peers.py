@@ -31,9 +31,9 @@ import time
 import types
 
 from jaxddpg import compile_cache
-from jaxddpg.devices import use_cpu_cores
+from jaxddpg.devices import set_up_process
 
-use_cpu_cores()
+set_up_process()
 compile_cache.enable()
 
 import jax  # noqa: E402

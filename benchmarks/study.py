@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 
 from jaxddpg import compile_cache
-from jaxddpg.devices import use_cpu_cores
+from jaxddpg.devices import set_up_process
 
-use_cpu_cores()
+set_up_process()
 compile_cache.enable()
 
 import jax  # noqa: E402

@@ -30,9 +30,9 @@ import time
 from pathlib import Path
 
 from jaxddpg import compile_cache
-from jaxddpg.devices import usable_cores, use_cpu_cores
+from jaxddpg.devices import set_up_process, usable_cores
 
-use_cpu_cores()
+set_up_process()
 compile_cache.enable()
 
 import jax  # noqa: E402

@@ -29,12 +29,9 @@ import subprocess
 import sys
 
 from jaxddpg import compile_cache
-from jaxddpg.devices import compile_on_every_core, keep_to_one_core, use_cpu_cores
+from jaxddpg.devices import set_up_process
 
-if "--lone" in sys.argv:  # the one-seed part, in its own process: before JAX starts
-    keep_to_one_core()
-use_cpu_cores()
-compile_on_every_core()
+set_up_process(one_core="--lone" in sys.argv)  # the one-seed part runs in its own process, as train does
 compile_cache.enable()
 
 import jax  # noqa: E402

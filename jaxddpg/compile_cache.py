@@ -17,6 +17,8 @@ from typing import Callable
 
 import jax
 
+from jaxddpg.devices import threefry_unrolled
+
 
 def default_dir() -> Path:
     """``$JAXDDPG_CACHE_DIR``, else ``$XDG_CACHE_HOME/jaxddpg/xla`` (``~/.cache/jaxddpg/xla``)."""
@@ -82,7 +84,7 @@ def traced(fn: Callable, args: tuple, donate: int, what) -> Callable:
 
     ``what`` (any repr-able value) names every static input of ``fn``: its config, lengths,
     layout. The key joins it with the argument shapes and shardings, the devices, the library
-    versions, a few JAX flags and a hash of the sources. An unreadable entry is traced again
+    versions, a few JAX flags, the threefry lowering and a hash of the sources. An unreadable entry is traced again
     and rewritten. When the persistent cache is off, or on several processes, ``fn`` is
     traced as usual. The returned function takes and returns the same trees as ``fn``."""
     directory = jax.config.jax_compilation_cache_dir
@@ -92,7 +94,7 @@ def traced(fn: Callable, args: tuple, donate: int, what) -> Callable:
     key = hashlib.sha256(repr((what, in_tree, [(x.shape, x.dtype, getattr(x, "sharding", None)) for x in leaves],
                                [(d.platform, d.device_kind, d.id) for d in jax.devices()],
                                [importlib.metadata.version(p) for p in _PACKAGES], _sources_digest(),
-                               [getattr(jax.config, f, None) for f in _FLAGS])).encode()).hexdigest()
+                               [getattr(jax.config, f, None) for f in _FLAGS], threefry_unrolled())).encode()).hexdigest()
     path = Path(directory) / "programs" / f"{key[:32]}.jax"
     donated = tuple(range(len(jax.tree.leaves(args[:donate]))))
     try:

@@ -151,8 +151,9 @@ def unroll_threefry_on_cpu() -> bool:
     On CPU, JAX lowers it as a rolled 5-iteration loop, and XLA:CPU runs each iteration's
     ops one by one: every random draw of a training step (the replay indices, the noise,
     the key splits) then costs tens of microseconds, about 10% of a DDPG step. The unrolled
-    form is one fused kernel. This uses a JAX internal; where it is missing (another JAX
-    version), nothing changes but the speed. Returns whether it applied."""
+    form is one fused kernel. This changes a lowering rule for the whole process, so only
+    ``set_up_process`` (the command lines) calls it. It uses a JAX internal; where that is
+    missing (another JAX version), nothing changes but the speed. Returns whether it applied."""
     try:
         from jax._src.interpreters import mlir
         from jax._src.random import threefry2x32 as threefry
@@ -161,6 +162,32 @@ def unroll_threefry_on_cpu() -> bool:
     except (ImportError, AttributeError):
         return False
     return True
+
+
+def threefry_unrolled() -> bool:
+    """Whether this process lowers threefry unrolled on CPU (``unroll_threefry_on_cpu``): the
+    same bits either way, but another program, so the kept programs' key holds it."""
+    try:
+        from jax._src.interpreters import mlir
+        from jax._src.random import threefry2x32 as threefry
+
+        entry = mlir._platform_specific_lowerings["cpu"].get(threefry.threefry2x32_p)
+        return getattr(entry, "rule", None) is threefry._threefry2x32_lowering_rule
+    except (ImportError, AttributeError, KeyError):
+        return False
+
+
+def set_up_process(one_core: bool = False) -> None:
+    """What the command lines apply to their own process before training: with ``one_core``,
+    ``keep_to_one_core`` (compiles still on every core); one CPU device per usable core;
+    the unrolled threefry. Process-wide, so a library caller opts in by calling it, first
+    thing (before JAX starts, for the device layout and the core)."""
+    if one_core:
+        keep_to_one_core()
+    use_cpu_cores()
+    unroll_threefry_on_cpu()
+    if one_core:
+        compile_on_every_core()
 
 
 def runs_sharding(runs: int) -> tuple[NamedSharding, int]:

@@ -19,6 +19,7 @@ from envs.render import render_frames, write_gif
 from jaxddpg import compile_cache, greedy
 from jaxddpg.artifacts import atomic_write, load_networks, load_run
 from jaxddpg.config import check_count
+from jaxddpg.devices import unroll_threefry_on_cpu
 from jaxddpg.loop import build
 
 
@@ -59,7 +60,10 @@ def load_policy(run_dir: Path):
 
 
 def main(argv: list[str] | None = None) -> dict:
+    """The command line, for a fresh process: it turns the compile cache on or off and
+    lowers threefry unrolled for the rest of the process."""
     args = tyro.cli(Args, args=argv)
+    unroll_threefry_on_cpu()
     compile_cache.use(args.compile_cache)
     try:
         check_count("--episodes", args.episodes, 1)

@@ -30,7 +30,7 @@ from jax.experimental import multihost_utils
 from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count, check_seconds
-from jaxddpg.devices import use_cpu_cores
+from jaxddpg.devices import set_up_process, unroll_threefry_on_cpu
 from jaxddpg.loop import task_of
 from jaxddpg.grid import Group, expand, parse_grid, runs_of
 from jaxddpg.runner import check_memory, run
@@ -290,6 +290,8 @@ def _write_outputs(out: Path, rows, scores, table, swept, preset: str | None) ->
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
+    """The command line, for a fresh process: it sets process-wide state (the device layout,
+    the compile cache, the threefry lowering) and leaves it set. From Python, call ``sweep``."""
     args = tyro.cli(Args, args=argv)
     try:
         check_args(args)
@@ -299,8 +301,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     compile_cache.use(args.compile_cache)
     if args.coordinator:
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+        unroll_threefry_on_cpu()
     else:
-        use_cpu_cores()
+        set_up_process()
     try:
         return sweep(args)
     except (ValueError, FileExistsError, FileNotFoundError, MemoryError, ImportError, ckpt.CheckpointError) as e:

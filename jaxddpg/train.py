@@ -22,7 +22,7 @@ import tyro
 from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import PRESETS, Config, check_count, check_seconds
-from jaxddpg.devices import compile_on_every_core, keep_to_one_core, use_cpu_cores
+from jaxddpg.devices import set_up_process
 from jaxddpg.episodes import episode_returns
 from jaxddpg.loop import build, replay_bytes, task_of
 from jaxddpg.runner import run
@@ -125,15 +125,15 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 
 def main(argv: list[str] | None = None) -> dict:
+    """The command line, for a fresh process: it sets process-wide state (the device layout,
+    the core it keeps to, the compile cache, the threefry lowering; ``devices.set_up_process``)
+    and leaves it set. From Python, train with ``jaxddpg.runner.run``."""
     try:
         args = parse_args(argv)
     except ValueError as e:  # Config validation: name the bad field, no traceback
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
-    if args.one_core:
-        keep_to_one_core()
-    use_cpu_cores()
-    compile_on_every_core()
+    set_up_process(args.one_core)
     compile_cache.use(args.compile_cache)
     try:
         c, seed, out = _start(args)

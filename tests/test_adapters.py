@@ -28,8 +28,7 @@ def test_gymnasium_joint_env_passes_check_env_and_is_registered():
     import gymnasium
     from gymnasium.utils.env_checker import check_env
 
-    import envs  # noqa: F401  (registers jaxddpg/Tennis-v0)
-    from envs.adapters.gymnasium import TennisJoint
+    from envs.adapters.gymnasium import TennisJoint  # its import registers jaxddpg/Tennis-v0
 
     env = TennisJoint()
     check_env(env, skip_render_check=True)

@@ -105,6 +105,9 @@ class TennisVector(gym.vector.VectorEnv):
 
 
 def register() -> None:
-    """``gymnasium.make("jaxddpg/Tennis-v0")`` (``import envs`` calls this when Gymnasium is installed)."""
+    """``gymnasium.make("jaxddpg/Tennis-v0")``: the adapter's own import calls this."""
     if "jaxddpg/Tennis-v0" not in gym.registry:
         gym.register("jaxddpg/Tennis-v0", entry_point="envs.adapters.gymnasium:TennisJoint", max_episode_steps=None)
+
+
+register()
