@@ -9,16 +9,24 @@ from collections import namedtuple
 from dataclasses import dataclass, field
 from functools import cache
 
+from envs.registry import ENVS, SCORES
+from jaxddpg.agents import AGENTS
+
 NORMS = ("none", "layer", "batch")
 NOISES = ("ou", "gaussian")
 REPLAYS = ("uniform", "prioritized")
 
 
-def traced(default: float, *, algorithms: tuple[str, ...] | None = None, replay: str | None = None):
+def traced(default: float, **read_with: tuple[str, ...]):
     """A hyperparameter that changes no array shape: a traced scalar of the compiled program, so
-    a sweep's values of it share one compile. ``algorithms``: the ones that read it (None: all);
-    ``replay``: the replay kind that reads it (None: any)."""
-    return field(default=default, metadata={"traced": True, "algorithms": algorithms, "replay": replay})
+    a sweep's values of it share one compile. ``read_with``: the settings under which a run
+    reads it, as field=values (``algorithm=("td3",)``; none: every run)."""
+    return field(default=default, metadata={"traced": True, "read_with": read_with})
+
+
+def option(default, **read_with: tuple[str, ...]):
+    """A static field that only some runs read: ``read_with`` as for ``traced``."""
+    return field(default=default, metadata={"read_with": read_with})
 
 
 @dataclass(frozen=True)
@@ -56,11 +64,11 @@ class Config:
     """Replay sampling: uniform, or prioritized (Schaul et al. 2016, proportional: a sample's
     probability goes as (|TD error| + per_eps) ** per_alpha, its critic loss is weighted by
     importance weights with exponent per_beta annealed to 1)."""
-    per_alpha: float = traced(0.6, replay="prioritized")
+    per_alpha: float = traced(0.6, replay=("prioritized",))
     """prioritized: how strongly priorities shape sampling (0: uniform)."""
-    per_beta: float = traced(0.4, replay="prioritized")
+    per_beta: float = traced(0.4, replay=("prioritized",))
     """prioritized: the importance-weight exponent at the start, raised linearly to 1 at total_steps."""
-    per_eps: float = traced(1e-6, replay="prioritized")
+    per_eps: float = traced(1e-6, replay=("prioritized",))
     """prioritized: added to |TD error| so no transition's priority is 0."""
     gamma: float = traced(0.99)
     """Discount factor."""
@@ -87,7 +95,7 @@ class Config:
     """Normalisation after the first hidden layer: none, layer, or batch (the write-up's choice)."""
     noise: str = "ou"
     """Exploration noise: ou (Ornstein-Uhlenbeck, per agent and per env) or gaussian."""
-    ou_theta: float = traced(0.15)
+    ou_theta: float = traced(0.15, noise=("ou",))
     """OU mean reversion per env step."""
     ou_sigma: float = traced(0.3)
     """OU (or Gaussian) exploration noise scale (the write-up: 0.2)."""
@@ -96,11 +104,11 @@ class Config:
     noise after 10k env steps and reaches the floor after 30k."""
     noise_min: float = traced(0.05)
     """Floor of the decayed noise scale, as a fraction of the initial scale."""
-    policy_delay: int = 2
+    policy_delay: int = option(2, algorithm=("td3",))
     """td3: critic updates per actor and target update (Fujimoto et al. 2018: 2)."""
-    target_noise: float = traced(0.2, algorithms=("td3",))
+    target_noise: float = traced(0.2, algorithm=("td3",))
     """td3: std of the Gaussian noise on the target action (target policy smoothing)."""
-    target_noise_clip: float = traced(0.5, algorithms=("td3",))
+    target_noise_clip: float = traced(0.5, algorithm=("td3",))
     """td3: the target noise is clipped to +-this."""
     learning_starts: int = 1_000
     """Env steps of uniform random actions, filling the buffer, before the first update."""
@@ -113,7 +121,7 @@ class Config:
     max_episode_steps: int | None = None
     """Time limit of an episode in env steps (None: the env's own, Tennis 1000 as in the
     Udacity notebooks, MPE 25)."""
-    ball_velocity_bug: bool = True
+    ball_velocity_bug: bool = option(True, env=("tennis",))
     """tennis: use the Udacity build's observation, whose entries 6-7 repeat the racket's velocity."""
     chunk_steps: int = 5_000
     """Env steps per compiled chunk: progress, checkpoints and the greedy evaluation happen between chunks."""
@@ -141,20 +149,49 @@ def traced_fields(algorithm: str | None = None) -> tuple[str, ...]:
     out = []
     for f in dataclasses.fields(Config):
         if f.metadata.get("traced"):
-            users = f.metadata["algorithms"]
+            users = f.metadata["read_with"].get("algorithm")
             if algorithm is None or users is None or algorithm in users:
                 out.append(f.name)
     return tuple(out)
 
 
-def field_algorithms(name: str) -> tuple[str, ...] | None:
-    """The algorithms a traced field applies to (None: every one, or not a traced field)."""
-    return next(f.metadata.get("algorithms") for f in dataclasses.fields(Config) if f.name == name)
+def unread(c: Config, name: str) -> str | None:
+    """Why a run of ``c`` does not read field ``name`` ("read with algorithm=td3 only, not
+    with algorithm=ddpg"), or None where it does."""
+    for setting, values in _FIELDS[name].metadata.get("read_with", {}).items():
+        if getattr(c, setting) not in values:
+            return f"read with {setting}={'/'.join(values)} only, not with {setting}={getattr(c, setting)}"
+    return None
 
 
-def field_replay(name: str) -> str | None:
-    """The replay kind a traced field applies to (None: any, or not a traced field)."""
-    return next(f.metadata.get("replay") for f in dataclasses.fields(Config) if f.name == name)
+def reading(c: Config, name: str) -> Config:
+    """``c`` with the fewest settings changed so that its runs read field ``name`` (the first
+    value of each ``read_with`` setting it fails): where a value of ``name`` can be checked."""
+    needs = {s: values[0] for s, values in _FIELDS[name].metadata.get("read_with", {}).items() if getattr(c, s) not in values}
+    return c.replace(**needs) if needs else c
+
+
+def check_read(c: Config, given: dict[str, str]) -> None:
+    """Refuses the fields that a run of ``c`` does not read, whatever their value: ``given``
+    maps each field set to where it was set (a flag, --grid, a preset), named in the error."""
+    for name, where in given.items():
+        why = unread(c, name)
+        if why is not None:
+            raise ValueError(f"{where} sets {name}, which is {why}")
+
+
+def fields_in(argv: list[str]) -> dict[str, str]:
+    """The Config fields a command line sets, each with its flag (``--policy-delay``,
+    ``--no-ball-velocity-bug``)."""
+    out = {}
+    for arg in argv:
+        if arg.startswith("--"):
+            flag = arg.partition("=")[0]
+            name = flag[2:].replace("-", "_")
+            name = name if name in _FIELDS else name.removeprefix("no_")
+            if name in _FIELDS:
+                out[name] = flag
+    return out
 
 
 @cache
@@ -212,9 +249,6 @@ def validate(c: Config) -> None:
             _fail(name, v, "must be an int")
         if v < low:
             _fail(name, v, f"must be >= {low}")
-    from envs.registry import ENVS, SCORES  # here, not at the top: the registries import this module
-    from jaxddpg.agents import AGENTS
-
     if c.algorithm not in AGENTS:
         _fail("algorithm", c.algorithm, f"unknown algorithm; expected one of {tuple(AGENTS)}")
     if c.env not in ENVS:
@@ -223,6 +257,11 @@ def validate(c: Config) -> None:
         v = getattr(c, name)
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
             _fail(name, v, "must be a finite number")
+        with np.errstate(over="ignore"):
+            if not np.isfinite(np.float32(v)):
+                _fail(name, v, "overflows float32, the dtype the run computes in")
+        if v != 0 and np.float32(v) == 0:
+            _fail(name, v, "is 0 in float32, the dtype the run computes in")
     if not 0.0 <= c.gamma <= 1.0:
         _fail("gamma", c.gamma, "must be in [0, 1]")
     for name in ("lr_actor", "lr_critic"):
@@ -262,3 +301,9 @@ def validate(c: Config) -> None:
     agents = ENVS[c.env].num_agents
     if c.buffer_size // agents < c.num_envs:
         _fail("buffer_size", c.buffer_size, f"cannot hold one env step of {c.num_envs} envs x {agents} agents")
+    for f in dataclasses.fields(c):
+        if getattr(c, f.name) != f.default and f.metadata.get("read_with") and unread(c, f.name):
+            _fail(f.name, getattr(c, f.name), unread(c, f.name))
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(Config)}

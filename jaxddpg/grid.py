@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from jaxddpg.config import Config, field_algorithms, field_replay, traced_fields
+from jaxddpg.config import Config, check_read, reading, traced_fields
 
 TRACED = traced_fields()
 FIELDS = {f.name: f for f in dataclasses.fields(Config)}
@@ -65,7 +65,7 @@ def parse_grid(items: typing.Sequence[str], base: Config) -> dict[str, list]:
             raise ValueError(f"--grid {item!r}: repeated value")
         for v in parsed:
             try:
-                base.replace(**{key: v})
+                reading(base, key).replace(**{key: v})  # whether a group reads it is expand's to check
             except ValueError as e:
                 raise ValueError(f"--grid {key}={v!r}: {e}") from None
         grid[key] = parsed
@@ -108,12 +108,6 @@ def expand(grid: dict[str, list], base: Config) -> list[Group]:
                 config.replace(**s)
             except ValueError as e:
                 raise ValueError(f"--grid combination {static | s}: {e}") from None
-        for k in traced_keys:
-            users = field_algorithms(k)
-            if users is not None and config.algorithm not in users:
-                raise ValueError(f"--grid {k}: applies to algorithm {', '.join(users)} only, not to {config.algorithm}")
-            kind = field_replay(k)
-            if kind is not None and config.replay != kind:
-                raise ValueError(f"--grid {k}: applies to replay={kind} only, not to replay={config.replay}")
+        check_read(config, dict.fromkeys(grid, "--grid"))  # a field this group's runs do not read, whatever its values
         groups.append(Group(i, config, static, settings))
     return groups

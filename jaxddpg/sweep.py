@@ -29,7 +29,7 @@ from jax.experimental import multihost_utils
 
 from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count, check_seconds
+from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count, check_read, check_seconds
 from jaxddpg.devices import set_up_process, unroll_threefry_on_cpu
 from jaxddpg.loop import task_of
 from jaxddpg.grid import Group, expand, parse_grid, runs_of
@@ -124,15 +124,20 @@ def _spec(args: Args) -> dict:
     """The whole request, resolved: what a resumed sweep must match."""
     preset = PRESETS[args.preset] if args.preset else None
     base = Config().replace(**(preset.base if preset else {}))
+    check_read(base, dict.fromkeys(preset.base if preset else (), f"--preset {args.preset}"))
     steps = args.total_steps if args.total_steps is not None else (preset.total_steps if preset else base.total_steps)
     base = base.replace(total_steps=steps)
-    grid_items = list(preset.grid if preset else ()) + list(args.grid)
+    parse_grid(args.grid, base)  # refuses a key given twice on the command line, before the preset's merge
     # a --grid key replaces the preset's values for that key
-    by_key = {item.partition("=")[0].strip().replace("-", "_"): item for item in grid_items}
+    by_key = {_grid_key(item): item for item in list(preset.grid if preset else ()) + list(args.grid)}
     grid = parse_grid(list(by_key.values()), base)
     seeds = args.seeds if args.seeds is not None else (preset.seeds if preset else 4)
     return {"preset": args.preset, "base": artifacts.config_dict(base), "grid": {k: [list(v) if isinstance(v, tuple) else v for v in vs] for k, vs in grid.items()},
             "seeds": seeds, "stop_when_solved": args.stop_when_solved or bool(preset and preset.stop_when_solved)}
+
+
+def _grid_key(item: str) -> str:
+    return item.partition("=")[0].strip().replace("-", "_")
 
 
 def _groups(spec: dict) -> list[Group]:

@@ -21,7 +21,7 @@ import tyro
 
 from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
-from jaxddpg.config import PRESETS, Config, check_count, check_seconds
+from jaxddpg.config import PRESETS, Config, check_count, check_read, check_seconds, fields_in
 from jaxddpg.devices import set_up_process
 from jaxddpg.episodes import episode_returns
 from jaxddpg.loop import build, replay_bytes, task_of
@@ -119,9 +119,12 @@ def _preset_in(argv: list[str]) -> str | None:
 
 def parse_args(argv: list[str] | None = None) -> Args:
     """The command line as Args: a --preset's values, then every other flag over them."""
-    preset = _preset_in(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else argv
+    preset = _preset_in(argv)
     default = Args(config=Config(**PRESETS[preset]), preset=preset) if preset else Args()
-    return tyro.cli(Args, args=argv, default=default, config=(tyro.conf.OmitArgPrefixes,))
+    args = tyro.cli(Args, args=argv, default=default, config=(tyro.conf.OmitArgPrefixes,))
+    check_read(args.config, dict.fromkeys(PRESETS[preset] if preset else (), f"--preset {preset}") | fields_in(argv))
+    return args
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -48,10 +48,25 @@ def test_algorithms_are_compiled_groups_and_their_own_traced_fields_are_checked(
     assert [g.config.algorithm for g in groups] == ["ddpg", "td3", "maddpg"] and all(len(g.settings) == 2 for g in groups)
     assert "target_noise" in groups[1].config.hyper()._fields and "target_noise" not in groups[0].config.hyper()._fields
     expand(parse_grid(["algorithm=td3", "target_noise=0.1,0.3"], BASE), BASE)
-    with pytest.raises(ValueError, match="target_noise: applies to algorithm td3 only, not to ddpg"):
+    with pytest.raises(ValueError, match="target_noise=0.1: read with algorithm=td3 only, not with algorithm=ddpg"):
         expand(parse_grid(["algorithm=ddpg,td3", "target_noise=0.1,0.3"], BASE), BASE)
+    # a field the runs do not read is refused even at its default value: two groups would be the same runs
+    for items, why in ((["policy_delay=2"], "algorithm=td3 only, not with algorithm=ddpg"),
+                       (["per_alpha=0.6"], "replay=prioritized only, not with replay=uniform"),
+                       (["noise=gaussian", "ou_theta=0.15"], "noise=ou only, not with noise=gaussian")):
+        with pytest.raises(ValueError, match=f"--grid sets {items[-1].partition('=')[0]}, which is read with {why}"):
+            expand(parse_grid(items, BASE), BASE)
     with pytest.raises(ValueError, match="unknown algorithm"):
         parse_grid(["algorithm=ppo"], BASE)
+
+
+def test_a_grid_key_given_twice_on_the_command_line_is_refused_but_overrides_a_presets(tmp_path):
+    with pytest.raises(ValueError, match="--grid tau given twice"):
+        sweep(Args(grid=("tau=0.1,0.2", "tau=0.3"), out=tmp_path / "s"))
+    assert not (tmp_path / "s").exists()
+    from jaxddpg.sweep import _spec
+
+    assert _spec(Args(preset="algorithms", grid=("algorithm=td3,maddpg",)))["grid"] == {"algorithm": ["td3", "maddpg"]}
 
 
 def test_cli_refuses_a_bad_grid_before_compiling(tmp_path):

@@ -5,6 +5,8 @@ The learner's functions are also the per-agent learner of ``ddpg-independent``.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 import optax
@@ -12,8 +14,10 @@ from flax import struct
 
 from jaxddpg import replay
 from jaxddpg.agents.base import Agent, Spec, apply, ascend_actor, make_agent, q_stats, regress_critic, soft_update, td_target
-from jaxddpg.config import Config
 from jaxddpg.networks import Actor, Critic
+
+if TYPE_CHECKING:  # the config imports the agents' registry, not the other way round
+    from jaxddpg.config import Config
 
 
 @struct.dataclass

@@ -7,13 +7,17 @@ largest of the agents' critics' |TD error| on it.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 
 from jaxddpg import replay
 from jaxddpg.agents import ddpg
 from jaxddpg.agents.base import Agent, Spec, each, make_agent, per_agent_policy
-from jaxddpg.config import Config
+
+if TYPE_CHECKING:  # the config imports the agents' registry, not the other way round
+    from jaxddpg.config import Config
 
 
 def make(c: Config, spec: Spec) -> Agent:

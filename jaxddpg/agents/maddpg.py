@@ -8,6 +8,8 @@ the largest of the agents' critics' |TD error| on it.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 
@@ -15,7 +17,9 @@ from jaxddpg import replay
 from jaxddpg.agents import ddpg
 from jaxddpg.agents.base import (Agent, Spec, apply, ascend_actor, each, make_agent, per_agent_policy, q_stats, regress_critic,
                                  soft_update, td_target)
-from jaxddpg.config import Config
+
+if TYPE_CHECKING:  # the config imports the agents' registry, not the other way round
+    from jaxddpg.config import Config
 
 
 def make(c: Config, spec: Spec) -> Agent:

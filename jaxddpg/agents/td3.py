@@ -7,6 +7,8 @@ Fujimoto et al. 2020 (LAP): a transition either critic fits badly is replayed mo
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -14,7 +16,9 @@ from flax import struct
 from jaxddpg import replay
 from jaxddpg.agents import ddpg
 from jaxddpg.agents.base import Agent, Spec, apply, ascend_actor, each, make_agent, q_stats, regress_critic, soft_update, td_target
-from jaxddpg.config import Config
+
+if TYPE_CHECKING:  # the config imports the agents' registry, not the other way round
+    from jaxddpg.config import Config
 
 
 @struct.dataclass

@@ -1,0 +1,98 @@
+"""The learning test's floor over many seeds: how often each algorithm's test config beats
+the random policy, per seed, so ``tests/test_agents.py`` can hold over any trajectory.
+
+XLA:CPU compiles other code for other instruction sets (AVX2, AVX-512), so one config and
+seed follows another trajectory on another machine: a test that asks one seed to learn
+rests on luck. This runs ``CONFIG`` (the test's) on --seeds seeds per algorithm, scores each
+seed with ``learned`` (the test's rule) and writes the pass count per algorithm with its
+95% Clopper-Pearson interval, and the chance that the test's k-of-n rule fails at the
+interval's low end. Run it under ``XLA_FLAGS=--xla_cpu_max_isa=AVX`` (or AVX2, ...) too: each
+ISA is another set of trajectories. Writes benchmarks/results/learning_floor[-<isa>].json.
+
+    python -m benchmarks.learning_floor [--seeds 32] [--algorithms ddpg td3 ...]
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+
+import numpy as np
+
+from jaxddpg.config import Config
+from jaxddpg.episodes import episodes
+
+CONFIG = dict(total_steps=8_000, batch_size=256, buffer_size=16_000, chunk_steps=8_000, eval_episodes=0)
+"""The test's budget: 8k env steps of one env (1k of them the random warm-up), batch 256."""
+SEEDS, NEEDED = 4, 3
+"""The test's rule: at least NEEDED of SEEDS seeds (0..SEEDS-1) learn."""
+RANDOM_AVERAGE, RANDOM_LENGTH = 0.0156, 18
+"""The random policy's average episode score and length on Tennis (tests/test_env.py)."""
+
+
+def learned(scores: np.ndarray, lengths: np.ndarray) -> bool:
+    """A run that learned returns the ball: its last 100 episodes average over 3x the random
+    policy's score, in rallies over 22 steps (an untouched serve lasts 15)."""
+    return len(scores) >= 100 and scores[-100:].mean() > 0.05 and lengths[-100:].mean() > 22
+
+
+def seeds_learned(algorithm: str, seeds: int, first: int = 0) -> list[bool]:
+    """Whether each of ``seeds`` runs of ``algorithm``'s test config (seeds first, first+1, ...) learned."""
+    import jax
+
+    from jaxddpg.runner import run
+
+    r = run(Config(algorithm=algorithm, **CONFIG), np.stack([jax.random.PRNGKey(s) for s in range(first, first + seeds)]),
+            progress=False, stop_when_solved=False)
+    return [learned(*episodes(r.log.done[i], r.log.score[i], r.log.length[i])) for i in range(seeds)]
+
+
+def clopper_pearson(k: int, n: int) -> tuple[float, float]:
+    """The exact 95% interval of a success rate seen k times in n."""
+    from scipy.stats import beta
+
+    low = 0.0 if k == 0 else float(beta.ppf(0.025, k, n - k + 1))
+    high = 1.0 if k == n else float(beta.ppf(0.975, k + 1, n - k))
+    return low, high
+
+
+def rule_fails(p: float, n: int = SEEDS, needed: int = NEEDED) -> float:
+    """The chance that fewer than ``needed`` of ``n`` independent seeds learn, each with chance ``p``."""
+    return sum(math.comb(n, i) * p ** i * (1 - p) ** (n - i) for i in range(needed))
+
+
+def main() -> None:
+    from jaxddpg import compile_cache
+    from jaxddpg.devices import set_up_process
+
+    set_up_process()
+    compile_cache.enable()
+    from benchmarks.common import count, seed_number, table, write
+    from jaxddpg import AGENTS
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=count, default=32)
+    parser.add_argument("--first-seed", type=seed_number, default=0)
+    parser.add_argument("--algorithms", nargs="+", choices=list(AGENTS), default=list(AGENTS))
+    args = parser.parse_args()
+    isa = re.search(r"--xla_cpu_max_isa=(\w+)", os.environ.get("XLA_FLAGS", ""))
+    results, rows = {}, []
+    for name in args.algorithms:
+        passed = seeds_learned(name, args.seeds, args.first_seed)
+        k = sum(passed)
+        low, high = clopper_pearson(k, args.seeds)
+        results[name] = {"learned": passed, "count": k, "interval": [low, high], "rule_fails_at_low": rule_fails(low)}
+        rows.append([name, f"{k}/{args.seeds}", f"[{low:.2f}, {high:.2f}]", f"{rule_fails(low):.3f}",
+                     ", ".join(str(args.first_seed + i) for i, ok in enumerate(passed) if not ok) or "-"])
+        print(rows[-1], flush=True)
+    suffix = f"-{isa.group(1).lower()}" if isa else ""
+    write(f"learning_floor{suffix}", {"config": CONFIG, "seeds": args.seeds, "first_seed": args.first_seed,
+                                      "rule": f"{NEEDED} of {SEEDS}", "max_isa": isa.group(1) if isa else None,
+                                      "algorithms": results})
+    print(table(["algorithm", "seeds learned", "95% interval", f"P({NEEDED}-of-{SEEDS} fails) at its low end",
+                 "seeds that did not"], rows))
+
+
+if __name__ == "__main__":
+    main()
