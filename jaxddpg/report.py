@@ -120,14 +120,11 @@ def _save(fig, path: Path) -> None:
 
 
 def _band(runs: list[np.ndarray]):
-    """(x, median, q25, q75) across runs, over the episodes at least half the runs reached."""
-    n = max(len(r) for r in runs)
-    padded = np.full((len(runs), n), np.nan)
-    for j, r in enumerate(runs):
-        padded[j, : len(r)] = r
-    alive = np.sum(~np.isnan(padded), axis=0) >= max(1, len(runs) // 2)
-    lo, med, hi = np.nanpercentile(padded[:, alive], [25, 50, 75], axis=0)
-    return np.arange(1, n + 1)[alive], med, lo, hi
+    """(x, median, q25, q75) across runs, over the episodes every run reached: past the
+    first run's end the band would be of the runs still going, and jump where one stops."""
+    n = min(len(r) for r in runs)
+    lo, med, hi = np.percentile(np.stack([r[:n] for r in runs]), [25, 50, 75], axis=0)
+    return np.arange(1, n + 1), med, lo, hi
 
 
 def plot_scores(path: Path, scores: np.ndarray, title: str, task) -> None:
@@ -148,7 +145,9 @@ def plot_scores(path: Path, scores: np.ndarray, title: str, task) -> None:
 
 def plot_curves(path: Path, labels: list[str], scores_by_label: dict[str, list[np.ndarray]]) -> None:
     """Per config, across its runs: the per-episode scores (top) and the 100-episode average
-    (bottom, each run thin), as median lines with IQR bands; the 0.5 line."""
+    (bottom), as median lines with IQR bands while every run is going; below, each run's
+    average drawn thin to its last episode, which a dot marks (a run that stops once solved
+    ends there); the 0.5 line."""
     plt = _pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(8, 7.5), sharex=True)
     for i, label in enumerate(labels):
@@ -158,10 +157,13 @@ def plot_curves(path: Path, labels: list[str], scores_by_label: dict[str, list[n
         color = f"C{i % 10}"
         for ax, curves in zip(axes, (runs, [moving_average(r) for r in runs])):
             x, med, lo, hi = _band(curves)
-            ax.plot(x, med, color=color, lw=1.5 if ax is axes[1] else 0.8, label=f"{label} (median of {len(runs)}, IQR band)")
+            ax.plot(x, med, color=color, lw=1.5 if ax is axes[1] else 0.8,
+                    label=f"{label} (median of {len(runs)} and IQR band, while all {len(runs)} run)")
             ax.fill_between(x, lo, hi, color=color, alpha=0.2)
         for r in runs:
-            axes[1].plot(np.arange(1, len(r) + 1), moving_average(r), color=color, lw=0.5, alpha=0.3)
+            average = moving_average(r)
+            axes[1].plot(np.arange(1, len(r) + 1), average, color=color, lw=0.5, alpha=0.5)
+            axes[1].plot(len(r), average[-1], "o", color=color, ms=3)
     for ax, what in zip(axes, ("episode score (max over agents)", "100-episode average score")):
         ax.axhline(0.5, color="k", ls="--", lw=1, label="solved (0.5)")
         ax.set_ylabel(what)
@@ -286,7 +288,7 @@ def plot_average_bands(path: Path, curves_by_label: dict[str, list[np.ndarray]],
     for i, (label, runs) in enumerate(curves_by_label.items()):
         x, med, lo, hi = _band(runs)
         color = "k" if label == baseline else f"C{i % 10}"
-        ax.plot(x, med, color=color, lw=1.5, label=f"{label} (median of {len(runs)}, IQR band)")
+        ax.plot(x, med, color=color, lw=1.5, label=f"{label} (median of {len(runs)} and IQR band, while all run)")
         ax.fill_between(x, lo, hi, color=color, alpha=0.2)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)

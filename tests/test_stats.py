@@ -58,3 +58,17 @@ def test_the_aggregate_reports_survival_medians_and_iqms_with_intervals(tmp_path
     assert shown["km_median_episodes"].startswith("200 [") and "km_median_episodes_low" not in shown
     report.plot_survival(tmp_path / "survival.png", ["a"], {"a": rows})
     assert (tmp_path / "survival.png").stat().st_size > 0
+
+
+def test_curve_bands_cover_only_the_episodes_every_run_reached(tmp_path):
+    """A run that stops (solved) leaves the band where it stops, rather than the band jumping
+    to the runs still going; each run's own line still runs to its end."""
+    from jaxddpg.report import _band, plot_curves
+
+    runs = [np.array([0.0, 0.1, 0.2]), np.array([0.0, 0.3, 0.4, 5.0, 5.0])]
+    x, med, lo, hi = _band(runs)
+    np.testing.assert_array_equal(x, [1, 2, 3])
+    np.testing.assert_allclose(med, [0.0, 0.2, 0.3])
+    assert np.all(lo <= med) and np.all(med <= hi)
+    plot_curves(tmp_path / "curves.png", ["a"], {"a": runs})
+    assert (tmp_path / "curves.png").stat().st_size > 0
