@@ -30,6 +30,14 @@ def atomic_write(path: Path, data: bytes | str) -> None:
     os.replace(tmp, path)
 
 
+def read_json(path: Path) -> dict:
+    """A JSON file jaxddpg wrote; a truncated or edited one is refused naming the file."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path} is not valid JSON ({e}): truncated or edited by hand?") from None
+
+
 def prepare_out(out: Path, force: bool) -> Path:
     """Creates ``out``; refuses a folder that already holds files unless ``force``."""
     out = Path(out)
@@ -81,7 +89,7 @@ def load_run(run_dir: Path) -> tuple[Config, dict]:
     results_path = Path(run_dir) / RESULTS
     if not results_path.is_file():
         raise FileNotFoundError(f"{results_path} not found: --run must be a folder written by python -m jaxddpg.train")
-    results = json.loads(results_path.read_text())
+    results = read_json(results_path)
     return config_from_dict(results["config"]), results
 
 

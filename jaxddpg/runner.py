@@ -14,6 +14,9 @@ import dataclasses
 import functools
 import hashlib
 import json
+import signal
+import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,16 +62,22 @@ class RunResult:
     greedy_score: np.ndarray
     greedy_step: np.ndarray
     resumed_from: int = 0
+    earlier: tuple[float, float] = (0.0, 0.0)
 
     @functools.cached_property
     def carry(self) -> Carry:
         return self.layout.host(self.slots)
 
     def seconds_at(self, step: int) -> float:
-        """Wall-clock from this call's start to env step ``step``: the compile, then the
-        training time pro rata (after a resume, of the steps this call ran)."""
+        """Wall-clock from the run's start to env step ``step``, over every call that ran it:
+        each call's compile, then its training time pro rata over the steps it ran.
+        ``earlier``: (wall, compile) seconds of the calls before a resume, to its checkpoint."""
+        wall, compile_s = self.earlier
+        if step <= self.resumed_from:
+            return compile_s + (wall - compile_s) * step / max(self.resumed_from, 1)
+        here_wall, here_compile = self.wall_seconds - wall, self.compile_seconds - compile_s
         ran = max(self.env_steps - self.resumed_from, 1)
-        return self.compile_seconds + (self.wall_seconds - self.compile_seconds) * max(step - self.resumed_from, 0) / ran
+        return wall + here_compile + (here_wall - here_compile) * (step - self.resumed_from) / ran
 
     def log_of(self, i: int) -> StepLog:
         """Run ``i``'s log (steps, ...), up to the last step it ran."""
@@ -123,12 +132,14 @@ def fingerprint(config: Config, keys, hyper) -> str:
 class _Progress:
     """Where a run set stands between chunks: its state on the devices (one Carry per slot,
     ``_Layout``), the host logs of the chunks run so far, their greedy evaluations ((score,
-    step), each (runs,)), and the env steps done."""
+    step), each (runs,)), the env steps done, and the (wall, compile) seconds of the calls
+    that ran it before this one, up to the checkpoint it resumed from."""
 
     carry: list
     logs: list
     evals: list
     steps_done: int
+    earlier: tuple[float, float] = (0.0, 0.0)
 
 
 def _joined(logs: list) -> StepLog:
@@ -262,21 +273,42 @@ def _place(config: Config, keys: np.ndarray, hyper, vmap_width, stop_when_solved
 
 
 def _start_or_resume(p: _Placement, checkpoint: Path | None, resume: bool) -> _Progress:
-    """A fresh initial state, or the checkpoint's (checked against this run set's fingerprint)."""
-    if checkpoint is None or not resume or not Path(checkpoint).exists():
+    """A fresh initial state, or the checkpoint's (checked against this run set's fingerprint).
+
+    Where the checkpoint is missing but the one before it is there (a kill between the two
+    renames of ``checkpoint.save``), that one is resumed, and the run says so."""
+    found = None if checkpoint is None or not resume else next(
+        (f for f in (Path(checkpoint), ckpt.previous(checkpoint)) if f.exists()), None)
+    if found is None:
         return _Progress([jax.block_until_ready(p.program.init(k)) for k in p.keys], [], [], 0)
+    if found != Path(checkpoint):
+        print(f"{checkpoint} is missing: resuming from the one before it, {found}", file=sys.stderr)
     template = jax.tree.map(lambda x: jax.ShapeDtypeStruct((p.runs, *x.shape[1:]), x.dtype), p.shapes[0])
-    saved, saved_logs, header = ckpt.load(checkpoint, template, {"fingerprint": p.fingerprint})
+    saved, saved_logs, header = ckpt.load(found, template, {"fingerprint": p.fingerprint})
     steps = header["steps_done"]
     log, evals = _log_from_arrays(saved_logs) if steps else (None, [])
-    return _Progress(p.layout.place(saved), [log] if steps else [], evals, steps)
+    earlier = (header.get("wall_seconds", 0.0), header.get("compile_seconds", 0.0))
+    return _Progress(p.layout.place(saved), [log] if steps else [], evals, steps, earlier)
 
 
-def _save(p: _Placement, progress: _Progress, checkpoint: Path) -> None:
+def _save(p: _Placement, progress: _Progress, checkpoint: Path, clock: "_Clock") -> None:
     host = p.layout.host(progress.carry)
+    wall, compile_s = clock.totals(progress.earlier)
     if jax.process_index() == 0:
         ckpt.save(checkpoint, host, _log_arrays(progress.logs, progress.evals),
-                  {"fingerprint": p.fingerprint, "steps_done": progress.steps_done})
+                  {"fingerprint": p.fingerprint, "steps_done": progress.steps_done, "wall_seconds": wall,
+                   "compile_seconds": compile_s})
+
+
+class _Clock(NamedTuple):
+    """This call's start (``time.perf_counter``) and compile seconds."""
+
+    start: float
+    compile_seconds: float
+
+    def totals(self, earlier: tuple[float, float]) -> tuple[float, float]:
+        """(wall, compile) seconds of the run so far, the calls before this one included."""
+        return earlier[0] + time.perf_counter() - self.start, earlier[1] + self.compile_seconds
 
 
 def run(
@@ -319,18 +351,19 @@ def run(
     resumed_from = state.steps_done
     if state.steps_done < config.total_steps:
         p.program.chunk(_chunk_length(config), p.shapes)
-    compile_seconds = time.perf_counter() - start  # placing and compiling (init runs in a blink)
+    clock = _Clock(start, time.perf_counter() - start)  # placing and compiling (init runs in a blink)
     state = _chunk_loop(config, p, state, stop_when_solved, progress, _Saves(checkpoint, checkpoint_every, checkpoint_seconds),
-                        on_chunk)
+                        on_chunk, clock)
     log = _joined(state.logs) if state.logs else None
     greedy_score, greedy_step = _evals(state.evals, p.runs)
     field = functools.partial(p.layout.field, state.carry)
+    wall, compile_seconds = clock.totals(state.earlier)
     return RunResult(
         slots=state.carry,
         layout=p.layout,
         log=log,
         env_steps=state.steps_done,
-        wall_seconds=time.perf_counter() - start,
+        wall_seconds=wall,
         compile_seconds=compile_seconds,
         solved_episode=field("solved_episode"),
         diverged_step=field("diverged_step"),
@@ -338,6 +371,7 @@ def run(
         greedy_score=greedy_score,
         greedy_step=greedy_step,
         resumed_from=resumed_from,
+        earlier=state.earlier,
     )
 
 
@@ -350,57 +384,96 @@ class _Saves(NamedTuple):
     seconds: float
 
 
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C or SIGTERM after the chunk that was running, saved first
+    where it has a checkpoint."""
+
+
+class _StopAfterChunk:
+    """While active (in the main thread), Ctrl-C and SIGTERM ask the chunk loop to stop after
+    the running chunk, so that chunk is kept; a second one stops at once."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.requested, self._before = None, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._before = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc):
+        for s, handler in self._before.items():
+            signal.signal(s, handler)
+
+    def _handle(self, signum, frame):
+        if self.requested is not None:
+            raise KeyboardInterrupt
+        self.requested = signal.Signals(signum).name
+        print(f"\n{self.requested}: stopping after the running chunk to keep it (again to stop now and lose it)",
+              file=sys.stderr, flush=True)
+
+
 def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solved: bool, progress: bool, saves: _Saves,
-                on_chunk) -> _Progress:
+                on_chunk, clock: _Clock) -> _Progress:
     """Runs chunks until the budget is spent (or every run solved): progress bar, checkpoints,
-    and a last checkpoint at the end and on Ctrl-C."""
+    and a last checkpoint at the end and when Ctrl-C or SIGTERM stops it after a chunk."""
     runs, length, layout, checkpoint = p.runs, _chunk_length(config), p.layout, saves.path
     bar = tqdm(total=config.total_steps, initial=state.steps_done, unit="step", disable=not progress, dynamic_ncols=True)
     chunk_start = saved_at = time.perf_counter()
     unsaved = 0  # chunks run since the last save
+    saved_steps = state.steps_done if state.steps_done else None  # what the checkpoint on disk holds
     run_steps = layout.field(state.carry, "step")
     chunk = p.program.chunk(length, p.shapes)
     try:
-        while state.steps_done < config.total_steps and not (stop_when_solved and np.all(layout.field(state.carry, "solved_episode") >= 0)):
-            ran = min(length, config.total_steps - state.steps_done)  # a last, shorter chunk skips its tail
-            outs = [chunk(c, h, *lim) for c, h, lim in zip(state.carry, p.hyper, p.limits)]  # dispatched together
-            carry = [o[0] for o in outs]
-            log = jax.tree.map(lambda *xs: layout.join(xs)[:, :ran], *[o[1] for o in outs])
-            steps = layout.field(carry, "step")
-            evaluation = (layout.join([o[2] for o in outs]), steps)
-            state = _Progress(carry, state.logs + [log], state.evals + [evaluation], state.steps_done + ran)
-            unsaved += 1
-            now = time.perf_counter()
-            stepped, run_steps = steps - run_steps, steps
-            episodes, recent = layout.field(carry, "episodes"), layout.field(carry, "recent")
-            bar.update(ran)
-            bar.set_postfix(
-                episodes=int(episodes.min()),
-                avg100=f"{float(np.median(jax.vmap(window_average)(recent, episodes))):.3f}",
-                greedy=f"{float(np.median(evaluation[0])):.2f}",
-                solved=f"{int((layout.field(carry, 'solved_episode') >= 0).sum())}/{runs}",
-                steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
-            )
-            seconds, chunk_start = now - chunk_start, now
-            if checkpoint is not None and unsaved >= saves.every and now - saved_at >= saves.seconds:
-                _save(p, state, checkpoint)
-                saved_at, unsaved = time.perf_counter(), 0
-            if on_chunk is not None:
-                small = layout.host([c.replace(replay=None) for c in carry])
-                on_chunk(ChunkReport(state.steps_done, small, log, evaluation, stepped, seconds, layout.host(p.hyper)))
-    except KeyboardInterrupt:
-        # Interrupted inside a chunk, the state it started from was donated to it and is gone:
-        # the last checkpoint written stays the one to resume from.
-        if checkpoint is not None and not any(x.is_deleted() for x in jax.tree.leaves(state.carry)):
-            _save(p, state, checkpoint)
-            print(f"\ninterrupted: state saved to {checkpoint} after {state.steps_done:,} env steps; resume with the same command and --resume")
-        elif checkpoint is not None:
-            print(f"\ninterrupted inside a chunk: resume with the same command and --resume from the last checkpoint in {checkpoint}")
+        with _StopAfterChunk() as stop:
+            while state.steps_done < config.total_steps and not (stop_when_solved and np.all(layout.field(state.carry, "solved_episode") >= 0)):
+                ran = min(length, config.total_steps - state.steps_done)  # a last, shorter chunk skips its tail
+                outs = [chunk(c, h, *lim) for c, h, lim in zip(state.carry, p.hyper, p.limits)]  # dispatched together
+                carry = [o[0] for o in outs]
+                log = jax.tree.map(lambda *xs: layout.join(xs)[:, :ran], *[o[1] for o in outs])
+                steps = layout.field(carry, "step")
+                evaluation = (layout.join([o[2] for o in outs]), steps)
+                state = dataclasses.replace(state, carry=carry, logs=state.logs + [log], evals=state.evals + [evaluation],
+                                       steps_done=state.steps_done + ran)
+                unsaved += 1
+                now = time.perf_counter()
+                stepped, run_steps = steps - run_steps, steps
+                episodes, recent = layout.field(carry, "episodes"), layout.field(carry, "recent")
+                bar.update(ran)
+                bar.set_postfix(
+                    episodes=int(episodes.min()),
+                    avg100=f"{float(np.median(jax.vmap(window_average)(recent, episodes))):.3f}",
+                    greedy=f"{float(np.median(evaluation[0])):.2f}",
+                    solved=f"{int((layout.field(carry, 'solved_episode') >= 0).sum())}/{runs}",
+                    steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
+                )
+                seconds, chunk_start = now - chunk_start, now
+                if checkpoint is not None and unsaved >= saves.every and now - saved_at >= saves.seconds:
+                    _save(p, state, checkpoint, clock)
+                    saved_at, unsaved, saved_steps = time.perf_counter(), 0, state.steps_done
+                if on_chunk is not None:
+                    small = layout.host([c.replace(replay=None) for c in carry])
+                    on_chunk(ChunkReport(state.steps_done, small, log, evaluation, stepped, seconds, layout.host(p.hyper)))
+                if stop.requested:
+                    if checkpoint is not None and unsaved:
+                        _save(p, state, checkpoint, clock)
+                    kept = (f"saved to {checkpoint}; resume with the same command and --resume" if checkpoint is not None
+                            else "nothing saved (no checkpoint)")
+                    print(f"{stop.requested}: stopped after {state.steps_done:,} env steps, {kept}", file=sys.stderr)
+                    raise Interrupted
+    except KeyboardInterrupt as e:
+        if not isinstance(e, Interrupted) and checkpoint is not None:
+            # Stopped inside a chunk: the state it started from was donated to it and is gone.
+            kept = (f"the last checkpoint, {checkpoint}, holds {saved_steps:,} env steps; resume from it with --resume"
+                    if saved_steps is not None else "nothing was saved yet")
+            print(f"\ninterrupted inside a chunk after {state.steps_done:,} env steps: {kept}", file=sys.stderr)
         raise
     finally:
         bar.close()
     if checkpoint is not None and unsaved:
-        _save(p, state, checkpoint)
+        _save(p, state, checkpoint, clock)
     return state
 
 

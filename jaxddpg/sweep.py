@@ -221,7 +221,7 @@ def _from_process_0(value: int) -> int:
 
 def _prepare_here(out: Path, spec: dict, force: bool) -> bool:
     if (out / SPEC).is_file() and not force:
-        if json.loads((out / SPEC).read_text()) != spec:
+        if artifacts.read_json(out / SPEC) != spec:
             raise FileExistsError(f"--out {out} holds a different sweep ({SPEC} differs); choose another folder or pass --force")
         return True
     if out.exists() and any(out.iterdir()) and not force:

@@ -8,6 +8,7 @@ stopped run bit for bit.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -44,7 +45,8 @@ class Args:
     out: Path | None = None
     """Output folder (default: runs/train-<time>-seed<seed>); must be new or empty."""
     resume: Path | None = None
-    """Continue the stopped run in this folder (its saved config and seed; other flags must match)."""
+    """Continue the stopped run in this folder, with the config and options it was started
+    with (config flags, --seed, --preset, --full-budget, --track and --out are refused)."""
     checkpoint_every: int = 1
     """Save the full training state every this many chunks (of --chunk-steps env steps)."""
     checkpoint_seconds: float = 60.0
@@ -71,30 +73,37 @@ class Args:
     unless WANDB_MODE says otherwise)."""
 
 
-def _start(args: Args) -> tuple[Config, int, Path]:
-    """(config, seed, out folder) of a new run, or of the stopped run that --resume names."""
+KEPT = ("seed", "preset", "full_budget", "track")
+"""What run.json keeps beside the config: the options that change what a run writes, which
+``--resume`` restores."""
+
+
+def _start(args: Args, argv: list[str]) -> tuple[Args, Config, Path]:
+    """(the args, config and out folder) of a new run, or of the stopped run that --resume
+    names, with the options it was started with."""
     check_count("--seed", args.seed, 0)
     check_count("--checkpoint-every", args.checkpoint_every, 1)
     check_seconds("--checkpoint-seconds", args.checkpoint_seconds)
     if args.resume is None:
         out = args.out or Path("runs") / f"train-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
         out = artifacts.prepare_out(out, args.force)
-        artifacts.atomic_write(out / RUN, json.dumps({"seed": args.seed, "preset": args.preset,
+        artifacts.atomic_write(out / RUN, json.dumps({**{k: getattr(args, k) for k in KEPT},
                                                       "config": artifacts.config_dict(args.config)}, indent=2))
-        return args.config, args.seed, out
+        return args, args.config, out
     out = Path(args.resume)
+    given = [flag for flag in fields_in(argv).values()] + [
+        a.partition("=")[0] for a in argv if a.partition("=")[0] in ("--seed", "--preset", "--out", "--full-budget",
+                                                                      "--no-full-budget", "--track")]
+    if given:
+        raise ValueError(f"--resume {out} continues the run with the options it was started with; drop {given[0]}")
     if not (out / RUN).is_file():
         raise FileNotFoundError(f"--resume {out}: no {RUN} there, so it is not a folder python -m jaxddpg.train started")
     if (out / artifacts.RESULTS).exists():
         raise FileExistsError(f"--resume {out}: that run already finished ({artifacts.RESULTS} is there)")
-    saved = json.loads((out / RUN).read_text())
-    config, seed = artifacts.config_from_dict(saved["config"]), saved["seed"]
-    for name, given, kept in (("config", args.config, config), ("seed", args.seed, seed)):
-        if given != kept and given != getattr(Args, name):
-            raise ValueError(f"--resume {out}: the run was started with a different {name}; drop the other flags to continue it")
-    if args.out is not None and Path(args.out) != out:
-        raise ValueError("--resume continues in its own folder; drop --out")
-    return config, seed, out
+    saved = artifacts.read_json(out / RUN)
+    config = artifacts.config_from_dict(saved["config"])
+    kept = {k: saved[k] for k in KEPT if k in saved}  # a run.json from before full_budget and track were kept has neither
+    return dataclasses.replace(args, config=config, **kept), config, out
 
 
 def _process_age() -> float | None:
@@ -139,7 +148,8 @@ def main(argv: list[str] | None = None) -> dict:
     set_up_process(args.one_core)
     compile_cache.use(args.compile_cache)
     try:
-        c, seed, out = _start(args)
+        args, c, out = _start(args, sys.argv[1:] if argv is None else argv)
+        seed = args.seed
     except (FileExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
@@ -165,10 +175,11 @@ def main(argv: list[str] | None = None) -> dict:
             tracker.close()
     run_summary, scores, lengths = result.summary_of(0, task)
     diverged = int(result.diverged_step[0])
-    summary = {"seed": seed, "algorithm": c.algorithm, "env": c.env, "preset": args.preset, **run_summary, "replay_bytes": replay_bytes(c),
+    summary = {"seed": seed, "algorithm": c.algorithm, "env": c.env, "preset": args.preset, "full_budget": args.full_budget,
+               **run_summary, "replay_bytes": replay_bytes(c),
                "resumed_from_step": result.resumed_from, "diverged_step": diverged if diverged >= 0 else None,
                "config": artifacts.config_dict(c)}
-    if age is not None and summary["seconds_to_solve"] is not None and not result.resumed_from:
+    if age is not None and summary["seconds_to_solve"] is not None and not result.resumed_from:  # one process start to solve
         summary["process_seconds_to_solve"] = round(age + summary["seconds_to_solve"], 2)  # from the process's start
     artifacts.write_scores_csv(out / "scores.csv", scores, lengths, episode_returns(result.log_of(0)), task.window)
     solved = summary["solved_episode"]

@@ -1,5 +1,8 @@
 """The algorithms as plug-ins: each one's shapes and update rules, a toy agent in the unchanged
 loop, and the guarantees (determinism, chunks = one scan, resume) for every algorithm."""
+import os
+import signal
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -240,7 +243,7 @@ def test_a_run_set_padded_over_the_devices_resumes(tmp_path):
 def test_checkpoints_wait_checkpoint_seconds_between_saves_and_the_end_always_saves(seconds, saves, tmp_path, monkeypatch):
     """A save after every chunk, or with a long interval none until the run's end."""
     real, saved = runner._save, []
-    monkeypatch.setattr(runner, "_save", lambda p, progress, path: (saved.append(progress.steps_done), real(p, progress, path)))
+    monkeypatch.setattr(runner, "_save", lambda p, progress, path, clock: (saved.append(progress.steps_done), real(p, progress, path, clock)))
     keys = jax.random.split(jax.random.PRNGKey(4), 2)
     run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=tmp_path / "ckpt.npz", checkpoint_seconds=seconds)
     assert saved == saves
@@ -272,12 +275,57 @@ def test_ctrl_c_inside_a_chunk_keeps_the_last_checkpoint_to_resume_from(tmp_path
     monkeypatch.setattr(_Program, "chunk", interrupted_third)
     with pytest.raises(KeyboardInterrupt):
         run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, checkpoint_every=1)
-    assert "interrupted inside a chunk" in capsys.readouterr().out
+    assert f"the last checkpoint, {path}, holds 200 env steps" in capsys.readouterr().err
     monkeypatch.setattr(_Program, "chunk", real)
     resumed = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
     assert resumed.resumed_from == 200  # the checkpoint after the second of three chunks
     chex.assert_trees_all_equal(resumed.log, whole.log)
     chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.agent), jax.tree.map(np.asarray, whole.carry.agent))
+    calls.clear()
+    monkeypatch.setattr(_Program, "chunk", interrupted_third)
+    with pytest.raises(KeyboardInterrupt):  # no save yet: it says nothing was saved
+        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=tmp_path / "late.npz", checkpoint_seconds=1e9)
+    assert "nothing was saved yet" in capsys.readouterr().err and not (tmp_path / "late.npz").exists()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_stops_after_the_running_chunk_and_saves_it(signum, tmp_path, capsys):
+    """The first signal lets the chunk finish (here it comes in the callback after chunk 1):
+    its state is saved though no save is due, and the resumed run ends with the
+    uninterrupted result."""
+    keys = jax.random.split(jax.random.PRNGKey(4), 2)
+    whole = run(TINY, keys, progress=False, stop_when_solved=False)
+    path = tmp_path / "ckpt.npz"
+    signal_once = lambda report: report.steps_done == 100 and os.kill(os.getpid(), signum)
+    with pytest.raises(runner.Interrupted):
+        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, checkpoint_seconds=1e9, on_chunk=signal_once)
+    assert f"stopped after 100 env steps, saved to {path}" in capsys.readouterr().err
+    assert not isinstance(getattr(signal.getsignal(signum), "__self__", None), runner._StopAfterChunk)  # handler restored
+    resumed = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
+    assert resumed.resumed_from == 100
+    chex.assert_trees_all_equal(resumed.log, whole.log)
+
+
+def test_a_resume_falls_back_to_the_previous_checkpoint_and_counts_the_earlier_time(tmp_path, capsys):
+    """A kill between save's two renames leaves only <name>.prev.npz: the run resumes from it
+    and says so. Its seconds count the time before the resume too."""
+    keys = jax.random.split(jax.random.PRNGKey(4), 2)
+    whole = run(TINY, keys, progress=False, stop_when_solved=False)
+    path = tmp_path / "ckpt.npz"
+
+    def stop_after_two(chunk):
+        if chunk.steps_done == 200:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):  # saved after chunks 1 and 2
+        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, checkpoint_seconds=0.0, on_chunk=stop_after_two)
+    path.unlink()  # as if killed after the first rename: only the save of chunk 1 is left
+    resumed = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
+    assert resumed.resumed_from == 100 and f"resuming from the one before it, {runner.ckpt.previous(path)}" in capsys.readouterr().err
+    chex.assert_trees_all_equal(resumed.log, whole.log)
+    wall, compile_s = resumed.earlier
+    assert 0 < compile_s < wall < resumed.wall_seconds and resumed.compile_seconds > compile_s
+    assert resumed.seconds_at(100) == pytest.approx(wall) and resumed.seconds_at(300) == pytest.approx(resumed.wall_seconds)
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)

@@ -77,11 +77,15 @@ def test_a_killed_training_resumes_to_the_uninterrupted_result_bit_for_bit(tmp_p
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL and not (cut / "results.json").exists()
+    # the run goes on with its own options: a flag beside --resume, even at its default, is refused
+    flag = subprocess.run([sys.executable, "-m", "jaxddpg.train", "--resume", str(cut), "--total-steps", "300000"],
+                          capture_output=True, text=True, timeout=120)
+    assert flag.returncode == 2 and "continues the run with the options it was started with; drop --total-steps" in flag.stderr
     again = subprocess.run([sys.executable, "-m", "jaxddpg.train", "--resume", str(cut), "--no-progress"],
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     a, b = (json.loads((d / "results.json").read_text()) for d in (whole, cut))
-    assert b["resumed_from_step"] > 0
+    assert b["resumed_from_step"] > 0 and b["full_budget"] is True  # restored from run.json, not given again
     assert {k: v for k, v in a.items() if k not in TIMING} == {k: v for k, v in b.items() if k not in TIMING}
     for name in ("scores.csv", "actor.msgpack", "critic.msgpack"):
         assert (whole / name).read_bytes() == (cut / name).read_bytes(), name
