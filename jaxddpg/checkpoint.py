@@ -49,10 +49,15 @@ def save(path: Path, carry, log: dict[str, np.ndarray], meta: dict) -> None:
     arrays.update({f"log/{k}": np.asarray(v) for k, v in log.items()})
     header = {**meta, "format": FORMAT, "replay_rows": rows, "sha256": _digest(arrays)}
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, __header__=np.frombuffer(json.dumps(header).encode(), np.uint8), **arrays)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, __header__=np.frombuffer(json.dumps(header).encode(), np.uint8), **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as e:  # a full disk: leave no partial file, and name what is kept
+        tmp.unlink(missing_ok=True)
+        kept = next((f"{p} is kept" for p in (path, previous(path)) if p.exists()), "no earlier checkpoint exists")
+        raise CheckpointError(f"cannot write checkpoint {path}: {e.strerror or e}; {kept}") from None
     if path.exists():
         os.replace(path, previous(path))
     os.replace(tmp, path)

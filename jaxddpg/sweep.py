@@ -197,20 +197,22 @@ def _npz(**arrays) -> bytes:
     return buf.getvalue()
 
 
-def _prepare(out: Path, spec: dict, force: bool) -> bool:
-    """Creates ``out``; True when it resumes the same sweep. Another sweep's folder needs --force.
+def _prepare(out: Path, spec: dict, force: bool):
+    """Creates and locks ``out``; (True when it resumes the same sweep, the held lock or
+    None). Another sweep's folder needs --force, and one another process holds is refused.
 
     Process 0 decides (and writes); the others follow its decision, so hosts cannot disagree."""
-    status, error = 0, ""
+    status, error, held = 0, "", None
     if jax.process_index() == 0:
         try:
-            status = 1 if _prepare_here(out, spec, force) else 0
+            resumed, held = _prepare_here(out, spec, force)
+            status = 1 if resumed else 0
         except FileExistsError as e:
             status, error = 2, str(e)
     status = _from_process_0(status)
     if status == 2:
         raise FileExistsError(error or f"process 0 refused --out {out}; see its error")
-    return status == 1
+    return status == 1, held
 
 
 def _from_process_0(value: int) -> int:
@@ -219,20 +221,21 @@ def _from_process_0(value: int) -> int:
     return int(multihost_utils.broadcast_one_to_all(np.int32(value)))
 
 
-def _prepare_here(out: Path, spec: dict, force: bool) -> bool:
-    if (out / SPEC).is_file() and not force:
-        if artifacts.read_json(out / SPEC) != spec:
-            raise FileExistsError(f"--out {out} holds a different sweep ({SPEC} differs); choose another folder or pass --force")
-        return True
-    if out.exists() and any(out.iterdir()) and not force:
+def _prepare_here(out: Path, spec: dict, force: bool):
+    same = (out / SPEC).is_file() and not force
+    if same and artifacts.read_json(out / SPEC) != spec:
+        raise FileExistsError(f"--out {out} holds a different sweep ({SPEC} differs); choose another folder or pass --force")
+    if not same and out.is_dir() and any(p.name != artifacts.LOCK for p in out.iterdir()) and not force:
         raise FileExistsError(f"--out {out} already holds files that are not a sweep; choose another folder or pass --force")
-    out.mkdir(parents=True, exist_ok=True)
+    held = artifacts.lock(artifacts.make_out(out))
+    if same:
+        return True, held
     if force:
         for p in (out / "groups").glob("g*.npz") if (out / "groups").exists() else ():
             p.unlink()
     (out / "groups").mkdir(exist_ok=True)
     artifacts.atomic_write(out / SPEC, json.dumps(spec, indent=2))
-    return False
+    return False, held
 
 
 def sweep(args: Args) -> list[dict]:
@@ -244,7 +247,7 @@ def sweep(args: Args) -> list[dict]:
         check_memory(g.config, spec["seeds"] * len(g.settings))
     name = args.preset or ("-".join(spec["grid"]) or "default")
     out = args.out or Path("runs") / f"sweep-{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    resumed = _prepare(Path(out), spec, args.force)
+    resumed, _held = _prepare(Path(out), spec, args.force)
     runs = sum(len(g.settings) for g in groups) * spec["seeds"]
     print(f"jaxddpg.sweep{' (resumed)' if resumed else ''}: {runs} runs in {len(groups)} compiled group(s), "
           f"{spec['base']['total_steps']:,} env steps each, on {jax.device_count()} {jax.devices()[0].platform} device(s) -> {out}")
@@ -311,7 +314,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
         set_up_process()
     try:
         return sweep(args)
-    except (ValueError, FileExistsError, FileNotFoundError, MemoryError, ImportError, ckpt.CheckpointError) as e:
+    except (ValueError, FileExistsError, FileNotFoundError, MemoryError, ImportError, ckpt.CheckpointError,
+            artifacts.WriteError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     except KeyboardInterrupt:

@@ -78,18 +78,18 @@ KEPT = ("seed", "preset", "full_budget", "track")
 ``--resume`` restores."""
 
 
-def _start(args: Args, argv: list[str]) -> tuple[Args, Config, Path]:
-    """(the args, config and out folder) of a new run, or of the stopped run that --resume
-    names, with the options it was started with."""
+def _start(args: Args, argv: list[str]):
+    """(the args, config, out folder and its held lock) of a new run, or of the stopped run
+    that --resume names, with the options it was started with."""
     check_count("--seed", args.seed, 0)
     check_count("--checkpoint-every", args.checkpoint_every, 1)
     check_seconds("--checkpoint-seconds", args.checkpoint_seconds)
     if args.resume is None:
         out = args.out or Path("runs") / f"train-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
-        out = artifacts.prepare_out(out, args.force)
+        held = artifacts.prepare_out(out, args.force)
         artifacts.atomic_write(out / RUN, json.dumps({**{k: getattr(args, k) for k in KEPT},
                                                       "config": artifacts.config_dict(args.config)}, indent=2))
-        return args, args.config, out
+        return args, args.config, out, held
     out = Path(args.resume)
     given = [flag for flag in fields_in(argv).values()] + [
         a.partition("=")[0] for a in argv if a.partition("=")[0] in ("--seed", "--preset", "--out", "--full-budget",
@@ -100,10 +100,11 @@ def _start(args: Args, argv: list[str]) -> tuple[Args, Config, Path]:
         raise FileNotFoundError(f"--resume {out}: no {RUN} there, so it is not a folder python -m jaxddpg.train started")
     if (out / artifacts.RESULTS).exists():
         raise FileExistsError(f"--resume {out}: that run already finished ({artifacts.RESULTS} is there)")
+    held = artifacts.lock(out)
     saved = artifacts.read_json(out / RUN)
     config = artifacts.config_from_dict(saved["config"])
     kept = {k: saved[k] for k in KEPT if k in saved}  # a run.json from before full_budget and track were kept has neither
-    return dataclasses.replace(args, config=config, **kept), config, out
+    return dataclasses.replace(args, config=config, **kept), config, out, held
 
 
 def _process_age() -> float | None:
@@ -136,6 +137,31 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return args
 
 
+def _write_results(out: Path, c: Config, args: Args, result, age: float | None) -> dict:
+    """Writes a finished run's files (scores.csv and .png, the networks, results.json last),
+    then removes the checkpoints they supersede; returns the summary."""
+    task = task_of(c)
+    run_summary, scores, lengths = result.summary_of(0, task)
+    diverged = int(result.diverged_step[0])
+    summary = {"seed": args.seed, "algorithm": c.algorithm, "env": c.env, "preset": args.preset, "full_budget": args.full_budget,
+               **run_summary, "replay_bytes": replay_bytes(c),
+               "resumed_from_step": result.resumed_from, "diverged_step": diverged if diverged >= 0 else None,
+               "config": artifacts.config_dict(c)}
+    if age is not None and summary["seconds_to_solve"] is not None and not result.resumed_from:  # one process start to solve
+        summary["process_seconds_to_solve"] = round(age + summary["seconds_to_solve"], 2)
+    artifacts.write_scores_csv(out / "scores.csv", scores, lengths, episode_returns(result.log_of(0)), task.window)
+    solved = summary["solved_episode"]
+    title = f"jaxddpg {c.algorithm} on {c.env}, seed {args.seed}: " + (f"solved at episode {solved}" if solved else "not solved")
+    report.plot_scores(out / "scores.png", scores, title, task)
+    exported = jax.tree.map(lambda x: x[0], result.carry.agent)
+    summary["sha256"] = artifacts.save_networks(out, build(c).agent.export(exported))
+    artifacts.atomic_write(out / artifacts.RESULTS, json.dumps(summary, indent=2) + "\n")
+    checkpoint = out / CHECKPOINT
+    for p in (checkpoint, ckpt.previous(checkpoint)):  # the results above supersede them
+        p.unlink(missing_ok=True)
+    return summary
+
+
 def main(argv: list[str] | None = None) -> dict:
     """The command line, for a fresh process: it sets process-wide state (the device layout,
     the core it keeps to, the compile cache, the threefry lowering; ``devices.set_up_process``)
@@ -148,12 +174,11 @@ def main(argv: list[str] | None = None) -> dict:
     set_up_process(args.one_core)
     compile_cache.use(args.compile_cache)
     try:
-        args, c, out = _start(args, sys.argv[1:] if argv is None else argv)
+        args, c, out, _held = _start(args, sys.argv[1:] if argv is None else argv)
         seed = args.seed
     except (FileExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
-    task = task_of(c)
     print(f"jaxddpg.train: {c.algorithm} on {c.env}, seed {seed}, {c.total_steps:,} env steps max, {c.num_envs} env(s), "
           f"replay {replay_bytes(c) / 2**20:,.0f} MiB, on {jax.devices()[0].platform} -> {out}")
     checkpoint = out / CHECKPOINT
@@ -165,7 +190,7 @@ def main(argv: list[str] | None = None) -> dict:
                      checkpoint=checkpoint, checkpoint_every=args.checkpoint_every,
                      checkpoint_seconds=args.checkpoint_seconds, resume=args.resume is not None,
                      on_chunk=tracker.runs([""]) if tracker else None)
-    except (ckpt.CheckpointError, MemoryError, ImportError) as e:
+    except (ckpt.CheckpointError, artifacts.WriteError, MemoryError, ImportError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     except KeyboardInterrupt:
@@ -173,24 +198,15 @@ def main(argv: list[str] | None = None) -> dict:
     finally:
         if tracker is not None:
             tracker.close()
-    run_summary, scores, lengths = result.summary_of(0, task)
-    diverged = int(result.diverged_step[0])
-    summary = {"seed": seed, "algorithm": c.algorithm, "env": c.env, "preset": args.preset, "full_budget": args.full_budget,
-               **run_summary, "replay_bytes": replay_bytes(c),
-               "resumed_from_step": result.resumed_from, "diverged_step": diverged if diverged >= 0 else None,
-               "config": artifacts.config_dict(c)}
-    if age is not None and summary["seconds_to_solve"] is not None and not result.resumed_from:  # one process start to solve
-        summary["process_seconds_to_solve"] = round(age + summary["seconds_to_solve"], 2)  # from the process's start
-    artifacts.write_scores_csv(out / "scores.csv", scores, lengths, episode_returns(result.log_of(0)), task.window)
-    solved = summary["solved_episode"]
-    title = f"jaxddpg {c.algorithm} on {c.env}, seed {seed}: " + (f"solved at episode {solved}" if solved else "not solved")
-    report.plot_scores(out / "scores.png", scores, title, task)
-    exported = jax.tree.map(lambda x: x[0], result.carry.agent)
-    artifacts.save_networks(out, build(c).agent.export(exported))
-    artifacts.atomic_write(out / artifacts.RESULTS, json.dumps(summary, indent=2) + "\n")
-    for p in (checkpoint, ckpt.previous(checkpoint)):  # the results above supersede them
-        p.unlink(missing_ok=True)
-    if summary["diverged_step"] is not None:
+    try:
+        summary = _write_results(out, c, args, result, age)
+    except artifacts.WriteError as e:
+        kept = [p.name for p in (checkpoint, ckpt.previous(checkpoint)) if p.exists()]
+        print(f"error: {e}; " + (f"{kept[0]} is kept: free space, then --resume {out}" if kept else "no checkpoint is kept"),
+              file=sys.stderr)
+        raise SystemExit(2)
+    solved, diverged = summary["solved_episode"], summary["diverged_step"]
+    if diverged is not None:
         print(f"warning: the run diverged (NaN/Inf) at env step {diverged}; its learner was frozen there", file=sys.stderr)
 
     verdict = f"solved in {solved} episodes" if solved else f"not solved (max avg100 {summary['max_avg100']})"

@@ -127,3 +127,39 @@ def test_checked_env_names_a_bad_action_even_under_jit(action, message):
     step(state, jnp.zeros((2, 2))).obs.block_until_ready()
     with pytest.raises(Exception, match=message):
         step(state, jnp.array(action)).obs.block_until_ready()
+
+
+def test_output_folders_are_refused_in_one_line_and_held_by_one_process(tmp_path):
+    from jaxddpg import artifacts
+
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(FileExistsError, match="cannot create files there"):
+        artifacts.prepare_out(tmp_path / "file" / "run", force=False)
+    held = artifacts.prepare_out(tmp_path / "run", force=False)
+    with pytest.raises(FileExistsError, match="in use by another jaxddpg process"):
+        artifacts.lock(tmp_path / "run")  # as a second train --resume of the running folder would
+    held.close()  # the process that held it ended
+    artifacts.lock(tmp_path / "run").close()
+
+
+def test_a_full_disk_leaves_no_partial_file_and_names_what_is_kept(tmp_path, monkeypatch):
+    import errno
+
+    from jaxddpg import artifacts
+
+    carry, log = _carry_after(TINY, 100)
+    path = tmp_path / "state.npz"
+    ckpt.save(path, carry, {}, {"fingerprint": "abc", "steps_done": 100})
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(np, "savez", full)
+    with pytest.raises(ckpt.CheckpointError, match=f"cannot write checkpoint {path}: No space left on device; {path} is kept"):
+        ckpt.save(path, carry, {}, {"fingerprint": "abc", "steps_done": 200})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.npz"]
+    assert ckpt.load(path, carry, {})[2]["steps_done"] == 100
+    monkeypatch.setattr(artifacts.os, "replace", full)
+    with pytest.raises(artifacts.WriteError, match=r"cannot write .*results.json: No space left on device; .*results.json was not written"):
+        artifacts.atomic_write(tmp_path / "results.json", "{}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.npz"]

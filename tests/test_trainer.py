@@ -237,6 +237,24 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert evaluation["episodes"] == 4 and evaluation["algorithm"] == algorithm
     _the_exported_policy_runs_without_jaxddpg(out)
+    # Saved networks are checked against the SHA-256 results.json recorded: flipped bytes are refused.
+    from jaxddpg.artifacts import load_networks
+    from jaxddpg.evaluate import load_policy
+
+    actor = out / "actor.msgpack"
+    good = actor.read_bytes()
+    actor.write_bytes(good[:100] + bytes(b ^ 0xFF for b in good[100:108]) + good[108:])
+    with pytest.raises(ValueError, match="actor.msgpack is corrupted: its SHA-256 differs"):
+        load_policy(out)
+    actor.write_bytes(good)
+    load_networks(out, "actor", load_policy(out)[1])
+    # --force replaces the run: the files an earlier run wrote go (policy.jax from export
+    # included), a file of the user's stays.
+    (out / "notes.txt").write_text("mine")
+    forced = subprocess.run(cmd + ["--force", "--total-steps", "200", "--chunk-steps", "100"], capture_output=True, text=True, timeout=300)
+    assert forced.returncode == 0, forced.stderr
+    assert not (out / "policy.jax").exists() and not (out / "match.gif").exists() and (out / "notes.txt").read_text() == "mine"
+    assert json.loads((out / "results.json").read_text())["env_steps"] == 200
 
 
 EXPORTED = """
