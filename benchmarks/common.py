@@ -44,6 +44,7 @@ def machine() -> dict:
         pass
     return {
         "cpu": cpu,
+        "isa": isa(),
         "cores": os.cpu_count(),
         "jax": jax.__version__,
         "backend": jax.default_backend(),
@@ -51,6 +52,19 @@ def machine() -> dict:
         "python": platform.python_version(),
         "date": datetime.now(timezone.utc).strftime("%Y-%m-%d"),
     }
+
+
+def isa() -> str:
+    """The widest vector ISA XLA:CPU compiles for here: the CPU's (AVX-512, AVX2, ...), or the
+    lower one that ``XLA_FLAGS=--xla_cpu_max_isa=...`` asks for."""
+    try:
+        flags = set(next(line for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("flags")).split())
+    except (OSError, StopIteration):
+        flags = set()
+    own = next((name for flag, name in (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX"), ("sse4_2", "SSE4.2"))
+                if flag in flags), platform.machine())
+    asked = next((f.split("=", 1)[1] for f in os.environ.get("XLA_FLAGS", "").split() if f.startswith("--xla_cpu_max_isa=")), None)
+    return f"{own}, XLA limited to {asked}" if asked else own
 
 
 def median_time(fn, repeats: int) -> tuple[float, list[float]]:

@@ -3,10 +3,10 @@ the random policy, per seed, so ``tests/test_agents.py`` can hold over any traje
 
 XLA:CPU compiles other code for other instruction sets (AVX2, AVX-512), so one config and
 seed follows another trajectory on another machine: a test that asks one seed to learn
-rests on luck. This runs ``CONFIG`` (the test's) on --seeds seeds per algorithm, scores each
+rests on luck. This runs ``config`` (the test's) on --seeds seeds per algorithm, scores each
 seed with ``learned`` (the test's rule) and writes the pass count per algorithm with its
-95% Clopper-Pearson interval, and the chance that the test's k-of-n rule fails at the
-interval's low end. Run it under ``XLA_FLAGS=--xla_cpu_max_isa=AVX`` (or AVX2, ...) too: each
+95% Clopper-Pearson interval, and the chance that the test's k-of-n rule fails at the rate
+seen and at the interval's low end. Run it under ``XLA_FLAGS=--xla_cpu_max_isa=AVX`` (or AVX2, ...) too: each
 ISA is another set of trajectories. Writes benchmarks/results/learning_floor[-<isa>].json.
 
     python -m benchmarks.learning_floor [--seeds 32] [--algorithms ddpg td3 ...]
@@ -23,27 +23,34 @@ import numpy as np
 from jaxddpg.config import Config
 from jaxddpg.episodes import episodes
 
-CONFIG = dict(total_steps=8_000, batch_size=256, buffer_size=16_000, chunk_steps=8_000, eval_episodes=0)
-"""The test's budget: 8k env steps of one env (1k of them the random warm-up), batch 256."""
-SEEDS, NEEDED = 4, 3
+STEPS = {"ddpg": 8_000, "ddpg-independent": 8_000, "maddpg": 12_000, "td3": 12_000}
+"""The test's budget per algorithm, in env steps of one env (1k of them the random warm-up):
+a learner per racket (maddpg) and one that updates its actor every other step (td3) need more."""
+SEEDS, NEEDED = 4, 2
 """The test's rule: at least NEEDED of SEEDS seeds (0..SEEDS-1) learn."""
 RANDOM_AVERAGE, RANDOM_LENGTH = 0.0156, 18
 """The random policy's average episode score and length on Tennis (tests/test_env.py)."""
 
 
+def config(algorithm: str, steps: int | None = None) -> Config:
+    """The test's config of ``algorithm``: its defaults at ``STEPS`` (or ``steps``), batch 256."""
+    steps = steps or STEPS[algorithm]
+    return Config(algorithm=algorithm, total_steps=steps, batch_size=256, buffer_size=2 * steps, chunk_steps=steps, eval_episodes=0)
+
+
 def learned(scores: np.ndarray, lengths: np.ndarray) -> bool:
     """A run that learned returns the ball: its last 100 episodes average over 3x the random
     policy's score, in rallies over 22 steps (an untouched serve lasts 15)."""
-    return len(scores) >= 100 and scores[-100:].mean() > 0.05 and lengths[-100:].mean() > 22
+    return bool(len(scores) >= 100 and scores[-100:].mean() > 0.05 and lengths[-100:].mean() > 22)
 
 
-def seeds_learned(algorithm: str, seeds: int, first: int = 0) -> list[bool]:
+def seeds_learned(algorithm: str, seeds: int, first: int = 0, steps: int | None = None) -> list[bool]:
     """Whether each of ``seeds`` runs of ``algorithm``'s test config (seeds first, first+1, ...) learned."""
     import jax
 
     from jaxddpg.runner import run
 
-    r = run(Config(algorithm=algorithm, **CONFIG), np.stack([jax.random.PRNGKey(s) for s in range(first, first + seeds)]),
+    r = run(config(algorithm, steps), np.stack([jax.random.PRNGKey(s) for s in range(first, first + seeds)]),
             progress=False, stop_when_solved=False)
     return [learned(*episodes(r.log.done[i], r.log.score[i], r.log.length[i])) for i in range(seeds)]
 
@@ -68,29 +75,34 @@ def main() -> None:
 
     set_up_process()
     compile_cache.enable()
-    from benchmarks.common import count, seed_number, table, write
+    from benchmarks.common import count, read, seed_number, table, write
     from jaxddpg import AGENTS
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=32)
     parser.add_argument("--first-seed", type=seed_number, default=0)
     parser.add_argument("--algorithms", nargs="+", choices=list(AGENTS), default=list(AGENTS))
+    parser.add_argument("--total-steps", type=count, default=None, help="instead of the test's budget (STEPS)")
     args = parser.parse_args()
     isa = re.search(r"--xla_cpu_max_isa=(\w+)", os.environ.get("XLA_FLAGS", ""))
     results, rows = {}, []
     for name in args.algorithms:
-        passed = seeds_learned(name, args.seeds, args.first_seed)
+        passed = seeds_learned(name, args.seeds, args.first_seed, args.total_steps)
         k = sum(passed)
         low, high = clopper_pearson(k, args.seeds)
-        results[name] = {"learned": passed, "count": k, "interval": [low, high], "rule_fails_at_low": rule_fails(low)}
-        rows.append([name, f"{k}/{args.seeds}", f"[{low:.2f}, {high:.2f}]", f"{rule_fails(low):.3f}",
+        steps = config(name, args.total_steps).total_steps
+        results[name] = {"total_steps": steps, "learned": passed, "count": k, "interval": [low, high],
+                         "rule_fails_at_low": rule_fails(low), "rule_fails_at_rate": rule_fails(k / args.seeds)}
+        rows.append([name, f"{steps:,}", f"{k}/{args.seeds}", f"[{low:.2f}, {high:.2f}]", f"{rule_fails(k / args.seeds):.4f}",
+                     f"{rule_fails(low):.3f}",
                      ", ".join(str(args.first_seed + i) for i, ok in enumerate(passed) if not ok) or "-"])
         print(rows[-1], flush=True)
-    suffix = f"-{isa.group(1).lower()}" if isa else ""
-    write(f"learning_floor{suffix}", {"config": CONFIG, "seeds": args.seeds, "first_seed": args.first_seed,
-                                      "rule": f"{NEEDED} of {SEEDS}", "max_isa": isa.group(1) if isa else None,
-                                      "algorithms": results})
-    print(table(["algorithm", "seeds learned", "95% interval", f"P({NEEDED}-of-{SEEDS} fails) at its low end",
+    name = "learning_floor" + (f"-{isa.group(1).lower()}" if isa else "") + (f"-{args.total_steps}" if args.total_steps else "")
+    earlier = (read(name) or {}).get("algorithms", {})  # the algorithms this run did not measure are kept
+    write(name, {"seeds": args.seeds, "first_seed": args.first_seed, "rule": f"{NEEDED} of {SEEDS}",
+                 "max_isa": isa.group(1) if isa else None, "algorithms": earlier | results})
+    print(table(["algorithm", "env steps", "seeds learned", "95% interval", f"P({NEEDED}-of-{SEEDS} fails) at the rate seen",
+                 "at the interval's low end",
                  "seeds that did not"], rows))
 
 

@@ -4,9 +4,10 @@ achieved GFLOP/s, prioritised against uniform replay, and a conventional JAX DDP
 Each setting trains N seeds of the default config (warm-up 0, so every step updates) for
 --steps env steps, compile excluded, the median of --repeats. One seed is timed as
 ``python -m jaxddpg.train`` runs it: in a fresh process kept to one core with one XLA device
-(``jaxddpg.devices.keep_to_one_core``), and, in the same process, one seed without batch
-norm beside ``benchmarks.conventional`` (a CleanRL-style loop: jitted update called from
-Python, numpy replay, no batch norm), so the ratio compares the same work on the same core.
+(``jaxddpg.devices.keep_to_one_core``), and, in the same process, ``benchmarks.conventional``
+(a CleanRL-style loop: jitted update called from Python, numpy replay, no batch norm), and
+the ratio to it both of one seed without batch norm (the same work on the same core) and of
+the default with batch norm (what ``train`` runs).
 N seeds run as one sharded program, the layout ``jaxddpg.sweep`` uses: one XLA device per
 core, the seeds split across them (1 seed there too, for comparison). GFLOP/s: the FLOPs of
 one update from XLA's cost analysis of the compiled update, times the updates per second;
@@ -89,7 +90,7 @@ def lone(config: Config, args) -> dict:
     base = statistics.median(conventional.steps_per_second(plain, args.baseline_steps) for _ in range(args.repeats))
     width = max(config.hidden)
     return {"devices": jax.device_count(), "steps_per_s": ours, "seconds": times, "no_norm_steps_per_s": no_norm,
-            "conventional_steps_per_s": base, "ratio": no_norm / base,
+            "conventional_steps_per_s": base, "ratio": no_norm / base, "ratio_with_batch_norm": ours / base,
             "product_gflop_per_s": {f"{width}x{width} @ {width}x{config.batch_size}": product_gflops(width, width, config.batch_size,
                                                                                                       args.repeats, 2000),
                                     "1024x1024 @ 1024x1024": product_gflops(1024, 1024, 1024, args.repeats, 20)}}
@@ -142,8 +143,9 @@ def main() -> None:
     print(table(["seeds (sweep layout)", "env steps/s, all seeds", "env steps/s per seed", "GFLOP/s, all seeds"], rows))
     print(table(["seeds", "uniform env steps/s", "prioritized env steps/s", "ratio"], per_rows))
     print(f"one update: {flops / 1e6:.1f} MFLOP (XLA cost analysis)")
-    print(f"one seed without batch norm, one core: jaxddpg {one['no_norm_steps_per_s']:,.0f} env steps/s, conventional loop "
-          f"{one['conventional_steps_per_s']:,.0f}: {one['ratio']:.2f}x")
+    print(f"one seed, one core, against the conventional loop ({one['conventional_steps_per_s']:,.0f} env steps/s, no batch "
+          f"norm): jaxddpg without batch norm {one['no_norm_steps_per_s']:,.0f}, {one['ratio']:.2f}x; with batch norm "
+          f"(the default) {one['steps_per_s']:,.0f}, {one['ratio_with_batch_norm']:.2f}x")
     print(f"wrote {path}")
 
 

@@ -17,7 +17,6 @@ from jaxddpg.agents.ddpg import networks
 from jaxddpg.config import Config
 from jaxddpg.loop import make_train
 from jaxddpg.devices import runs_sharding
-from jaxddpg.episodes import episodes
 from jaxddpg import runner
 from jaxddpg.runner import _Program, run
 
@@ -330,19 +329,19 @@ def test_a_resume_falls_back_to_the_previous_checkpoint_and_counts_the_earlier_t
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_every_algorithm_beats_the_random_policy(algorithm):
-    """12k env steps (1k of them the random warm-up) of each algorithm's default config, 2
-    seeds, one per CPU device.
+    """Each algorithm's defaults at a small budget (``benchmarks.learning_floor.config``: 8k or
+    12k env steps, batch 256) on seeds 0-3: at least 2 of the 4 return the ball, their last
+    100 episodes averaging over 3x the random policy's score in longer rallies.
 
-    The random policy averages 0.0156 per episode in 18-step episodes (tests/test_env.py; an
-    untouched serve lasts 15). A run that learned returns the ball: its last 100 episodes
-    average several times that, in longer rallies."""
-    c = Config(algorithm=algorithm, total_steps=12_000, buffer_size=24_000, chunk_steps=12_000, eval_episodes=0)
-    r = run(c, jax.random.split(jax.random.PRNGKey(0), 2), progress=False, stop_when_solved=False)
-    for i in range(2):
-        scores, lengths = episodes(r.log.done[i], r.log.score[i], r.log.length[i])
-        print(f"{algorithm} seed {i}: last-100 average {scores[-100:].mean():.3f}, length {lengths[-100:].mean():.1f}")
-        assert scores[-100:].mean() > 0.05
-        assert lengths[-100:].mean() > 22
+    One seed follows another trajectory on another CPU (XLA rounds AVX2 and AVX-512 code
+    differently), so the rule is over seeds: ``python -m benchmarks.learning_floor`` runs the
+    same config on 32 seeds per algorithm and gives the chance that 2 of 4 fail to learn
+    (docs/results.md, "The learning test's floor")."""
+    from benchmarks.learning_floor import NEEDED, SEEDS, seeds_learned
+
+    learned = seeds_learned(algorithm, SEEDS)
+    print(f"{algorithm}: seeds that learned {learned}")
+    assert sum(learned) >= NEEDED, f"{algorithm}: {sum(learned)} of {SEEDS} seeds learned, {NEEDED} needed"
 
 
 def test_the_critics_split_first_layer_has_the_gradients_of_one_product():

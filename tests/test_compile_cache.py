@@ -52,6 +52,16 @@ def test_a_kept_program_is_loaded_without_tracing_and_gives_the_same_numbers(cac
         compile_cache.traced(_refuses_to_trace, (ARGS[0], jnp.zeros((2, 4))), donate=0, what=("step", 1))
 
 
+def test_the_threefry_lowering_is_part_of_a_kept_programs_key(cache_dir, monkeypatch):
+    """The unrolled and the rolled threefry are other programs (the same bits): a process
+    that did not call ``devices.unroll_threefry_on_cpu`` must not load the other's."""
+    unrolled = compile_cache.threefry_unrolled()
+    compile_cache.traced(_step, ARGS, donate=0, what="key")
+    monkeypatch.setattr(compile_cache, "threefry_unrolled", lambda: not unrolled)
+    with pytest.raises(AssertionError, match="traced again"):
+        compile_cache.traced(_refuses_to_trace, ARGS, donate=0, what="key")
+
+
 def test_an_unreadable_entry_is_traced_again_and_rewritten(cache_dir):
     compile_cache.traced(_step, ARGS, donate=0, what="step")
     (entry,) = (cache_dir / "programs").glob("*.jax")

@@ -251,7 +251,7 @@ def test_train_cli_smoke_writes_every_file(tmp_path):
     # --force replaces the run: the files an earlier run wrote go (policy.jax from export
     # included), a file of the user's stays.
     (out / "notes.txt").write_text("mine")
-    forced = subprocess.run(cmd + ["--force", "--total-steps", "200", "--chunk-steps", "100"], capture_output=True, text=True, timeout=300)
+    forced = subprocess.run(cmd + ["--force", "--total-steps", "200"], capture_output=True, text=True, timeout=300)  # its programs are cached
     assert forced.returncode == 0, forced.stderr
     assert not (out / "policy.jax").exists() and not (out / "match.gif").exists() and (out / "notes.txt").read_text() == "mine"
     assert json.loads((out / "results.json").read_text())["env_steps"] == 200
