@@ -163,3 +163,11 @@ def test_a_full_disk_leaves_no_partial_file_and_names_what_is_kept(tmp_path, mon
     with pytest.raises(artifacts.WriteError, match=r"cannot write .*results.json: No space left on device; .*results.json was not written"):
         artifacts.atomic_write(tmp_path / "results.json", "{}")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["state.npz"]
+
+
+def test_a_truncated_results_file_is_named(tmp_path):
+    from jaxddpg import artifacts
+
+    (tmp_path / "results.json").write_text('{"seed": 0, "config": {"tau"')
+    with pytest.raises(ValueError, match=f"{tmp_path / 'results.json'} is not valid JSON"):
+        artifacts.load_run(tmp_path)
