@@ -52,7 +52,8 @@ class Preset:
 
 
 PRESETS = {
-    "quick": Preset("the default config on 4 seeds for 25k env steps (about 2 minutes on 2 cores)", 4, 25_000),
+    "quick": Preset("the main job: the fast preset (jaxddpg.config.FAST) on 4 seeds, each stopping once solved, at most "
+                    "40k env steps", 4, 40_000, base=FAST, stop_when_solved=True),
     "writeup-figure2": Preset("the write-up's hyperparameters on 8 seeds (its Figure 2, with spread)", 8, 100_000,
                               base=WRITEUP_HYPERPARAMETERS),
     "writeup-figure1": Preset("episodes and time to solve against hidden width (the write-up's Figure 1, with error bars)",

@@ -191,3 +191,14 @@ def test_a_killed_sweep_resumes_mid_group_to_the_uninterrupted_results(tmp_path)
     assert _results(tmp_path / "cut" / "summary.csv") == _results(tmp_path / "whole" / "summary.csv")
     with np.load(tmp_path / "cut" / "scores.npz") as a, np.load(tmp_path / "whole" / "scores.npz") as b:
         np.testing.assert_array_equal(a["scores"], b["scores"])
+
+
+def test_the_quick_preset_is_the_fast_config_stopping_once_solved():
+    """The main command's preset: what benchmarks.quick_preset measured (docs/results.md)."""
+    from jaxddpg.artifacts import config_dict
+    from jaxddpg.config import FAST
+    from jaxddpg.sweep import _spec
+
+    spec = _spec(Args(preset="quick"))
+    assert spec["seeds"] == 4 and spec["stop_when_solved"] and spec["grid"] == {}
+    assert spec["base"] == config_dict(Config(**FAST).replace(total_steps=40_000))
