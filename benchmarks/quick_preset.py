@@ -9,7 +9,7 @@ Two parts, each as a user meets it:
 
 Writes benchmarks/results/quick_preset.json.
 
-    python -m benchmarks.quick_preset [--seeds 16] [--repeats 3]
+    python -m benchmarks.quick_preset [--seeds 16] [--repeats 3] [--wall-only]
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.common import count, table, write
+from benchmarks.common import count, read, table, write
 
 COLUMNS = ("runs", "solved", "km_median_episodes", "km_median_seconds", "iqm_final_avg100", "median_final_greedy")
 
@@ -53,8 +53,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=16)
     parser.add_argument("--repeats", type=count, default=3)
+    parser.add_argument("--wall-only", action="store_true", help="time the main command only; keep the solve rate on file")
     args = parser.parse_args()
-    rate = solve_rate(args.seeds)
+    earlier = read("quick_preset")
+    if args.wall_only and earlier is None:
+        parser.error("--wall-only: no benchmarks/results/quick_preset.json to keep the solve rate from")
+    rate = earlier["solve_rate"] if args.wall_only else solve_rate(args.seeds)
+    seeds = earlier["seeds"] if args.wall_only else args.seeds
     agg = rate["aggregate"]
     print(table(list(COLUMNS), [[agg[k] for k in COLUMNS]]), flush=True)
     cold, warm = [], []
@@ -63,7 +68,7 @@ def main() -> None:
             cold.append(wall_clock(cache))
             warm.append(wall_clock(cache))
         print(f"main command: cold {cold[-1]:.1f} s, warm {warm[-1]:.1f} s", flush=True)
-    path = write("quick_preset", {"seeds": args.seeds, "solve_rate": rate, "main_command_seconds": {"cold": cold, "warm": warm},
+    path = write("quick_preset", {"seeds": seeds, "solve_rate": rate, "main_command_seconds": {"cold": cold, "warm": warm},
                                   "median_cold_seconds": statistics.median(cold), "median_warm_seconds": statistics.median(warm)})
     print(f"{agg['solved']}/{agg['runs']} solved; the main command {statistics.median(cold):.1f} s cold, "
           f"{statistics.median(warm):.1f} s warm (medians of {args.repeats}); wrote {path}")

@@ -66,16 +66,25 @@ def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
     return table
 
 
+def _number(v) -> str:
+    """A table cell: 3 significant digits, but whole numbers from 1,000 up in full (6995
+    episodes, not 7e+03); "-" for none."""
+    if v is None:
+        return "-"
+    if isinstance(v, float) and abs(v) >= 1000:
+        return f"{v:.0f}"
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
 def with_intervals(table: list[dict]) -> list[dict]:
     """Aggregate rows for printing: each estimate with a ``_low``/``_high`` pair shown as
     "value [low, high]" (an open end as "-")."""
-    fmt = lambda v: "-" if v is None else f"{v:.3g}"
     out = []
     for row in table:
         shown = {k: v for k, v in row.items() if not k.endswith(("_low", "_high"))}
         for k in shown:
             if f"{k}_low" in row and row[k] is not None:
-                shown[k] = f"{fmt(row[k])} [{fmt(row[f'{k}_low'])}, {fmt(row[f'{k}_high'])}]"
+                shown[k] = f"{_number(row[k])} [{_number(row[f'{k}_low'])}, {_number(row[f'{k}_high'])}]"
         out.append(shown)
     return out
 
@@ -95,8 +104,7 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def text_table(rows: list[dict], columns: list[str]) -> str:
-    fmt = lambda v: "-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))
-    cells = [[fmt(r[c]) for c in columns] for r in rows]
+    cells = [[_number(r[c]) for c in columns] for r in rows]
     widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
     line = lambda items: "  ".join(s.rjust(w) for s, w in zip(items, widths))
     return "\n".join([line(columns), line(["-" * w for w in widths]), *map(line, cells)])

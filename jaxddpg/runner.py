@@ -192,8 +192,10 @@ class _Layout(NamedTuple):
     ``devices`` devices (a leading axis of ``devices * width``, sharded by ``sharding``).
 
     Run ``r`` (of ``padded``, the runs rounded up with copies of the last) is on device
-    ``r // per_device``, as one contiguous block per device, at slot ``(r % per_device) //
-    width``. Every chunk call steps one slot and updates it in place (it is donated)."""
+    ``r % devices``, dealt round the devices as cards are, at slot ``r // (devices * width)``:
+    a sweep's seeds of one setting spread over every device, so a device's share of slow and
+    fast runs evens out. Every chunk call steps one slot and updates it in place (it is
+    donated)."""
 
     sharding: object
     devices: int
@@ -217,13 +219,13 @@ class _Layout(NamedTuple):
         """(runs, ...) -> one (devices * width, ...) array per slot."""
         x = np.asarray(x)
         x = np.concatenate([x, np.repeat(x[-1:], self.padded - self.runs, axis=0)]) if self.padded > self.runs else x
-        x = x.reshape(self.devices, self.slots, self.width, *x.shape[1:]).swapaxes(0, 1)
+        x = x.reshape(self.slots, self.width, self.devices, *x.shape[1:]).swapaxes(1, 2)
         return list(x.reshape(self.slots, self.devices * self.width, *x.shape[3:]))
 
     def join(self, parts: list) -> np.ndarray:
         """The inverse of ``split``: per-slot arrays (on the host or the devices) -> (runs, ...) numpy."""
         x = np.stack([to_host(part) for part in parts])
-        x = x.reshape(self.slots, self.devices, self.width, *x.shape[2:]).swapaxes(0, 1)
+        x = x.reshape(self.slots, self.devices, self.width, *x.shape[2:]).swapaxes(1, 2)
         return x.reshape(self.padded, *x.shape[3:])[: self.runs]
 
     def field(self, slots: list, name: str) -> np.ndarray:

@@ -331,7 +331,8 @@ def test_a_resume_falls_back_to_the_previous_checkpoint_and_counts_the_earlier_t
 def test_every_algorithm_beats_the_random_policy(algorithm):
     """Each algorithm's defaults at a small budget (``benchmarks.learning_floor.config``: 8k or
     12k env steps, batch 256) on seeds 0-3: at least 2 of the 4 return the ball, their last
-    100 episodes averaging over 3x the random policy's score in longer rallies.
+    100 episodes averaging over 3x the random policy's score in longer rallies. Seeds run a
+    device's worth at a time, and the test stops once 2 have learned.
 
     One seed follows another trajectory on another CPU (XLA rounds AVX2 and AVX-512 code
     differently), so the rule is over seeds: ``python -m benchmarks.learning_floor`` runs the
@@ -339,7 +340,9 @@ def test_every_algorithm_beats_the_random_policy(algorithm):
     (docs/results.md, "The learning test's floor")."""
     from benchmarks.learning_floor import NEEDED, SEEDS, seeds_learned
 
-    learned = seeds_learned(algorithm, SEEDS)
+    learned = []  # one seed per device at a time, stopping once the rule's count is reached: the same verdict as all 4
+    while sum(learned) < NEEDED and len(learned) < SEEDS:
+        learned += seeds_learned(algorithm, min(jax.device_count(), SEEDS - len(learned)), first=len(learned))
     print(f"{algorithm}: seeds that learned {learned}")
     assert sum(learned) >= NEEDED, f"{algorithm}: {sum(learned)} of {SEEDS} seeds learned, {NEEDED} needed"
 

@@ -151,8 +151,12 @@ def test_a_sharded_run_set_equals_the_unsharded_one(tmp_path):
 
 
 def test_json_spec_records_the_resolved_grid(tmp_path):
+    from jaxddpg.sweep import _prepare, _spec
+
     out = tmp_path / "q"
-    sweep(Args(grid=SMALL + ("gamma=0.9,0.99",), seeds=1, total_steps=100, out=out, progress=False))
+    resumed, held = _prepare(out, _spec(Args(grid=SMALL + ("gamma=0.9,0.99",), seeds=1, total_steps=100)), force=False)
+    assert not resumed
+    held.close()
     spec = json.loads((out / "sweep.json").read_text())
     assert spec["grid"]["gamma"] == [0.9, 0.99] and spec["base"]["total_steps"] == 100 and spec["seeds"] == 1
 
