@@ -86,12 +86,17 @@ def make_out(out: Path) -> Path:
     return out
 
 
+def holds_files(out: Path) -> bool:
+    """Whether the folder ``out`` holds anything but its lock."""
+    return Path(out).is_dir() and any(p.name != LOCK for p in Path(out).iterdir())
+
+
 def prepare_out(out: Path, force: bool):
     """Creates and locks ``out`` (``lock``: returns the held file); refuses a folder that
     already holds files unless ``force``, which removes the files an earlier run wrote
     (``OUTPUTS``) and keeps any other."""
     out = Path(out)
-    if out.is_dir() and any(p.name != LOCK for p in out.iterdir()) and not force:
+    if holds_files(out) and not force:
         raise FileExistsError(f"--out {out} already holds files (a previous run?); pass --force to overwrite them, or choose another folder")
     held = lock(make_out(out))
     for name in OUTPUTS:

@@ -45,6 +45,11 @@ def _parse_value(key: str, text: str):
         raise ValueError(f"--grid {key}: cannot read {text!r} as {getattr(kind, '__name__', kind)} ({e})") from None
 
 
+def grid_key(item: str) -> str:
+    """The config field a ``key=values`` item names (dashes read as underscores)."""
+    return item.partition("=")[0].strip().replace("-", "_")
+
+
 def parse_grid(items: typing.Sequence[str], base: Config) -> dict[str, list]:
     """``["tau=1e-3,2e-2", "hidden=64x64,128x128"]`` -> {"tau": [0.001, 0.02], "hidden": [(64, 64), ...]}.
 
@@ -52,8 +57,8 @@ def parse_grid(items: typing.Sequence[str], base: Config) -> dict[str, list]:
     ``base``) here, so a bad one fails before anything compiles."""
     grid: dict[str, list] = {}
     for item in items:
-        key, sep, values = item.partition("=")
-        key = key.strip().replace("-", "_")
+        _, sep, values = item.partition("=")
+        key = grid_key(item)
         if not sep or not values.strip():
             raise ValueError(f"--grid {item!r}: expected key=value1,value2,...")
         if key not in FIELDS:

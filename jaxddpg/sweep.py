@@ -32,7 +32,7 @@ from jaxddpg import checkpoint as ckpt
 from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count, check_read, check_seconds
 from jaxddpg.devices import set_up_process, unroll_threefry_on_cpu
 from jaxddpg.loop import task_of
-from jaxddpg.grid import Group, expand, parse_grid, runs_of
+from jaxddpg.grid import Group, expand, grid_key, parse_grid, runs_of
 from jaxddpg.runner import check_memory, run
 
 SPEC = "sweep.json"
@@ -130,15 +130,11 @@ def _spec(args: Args) -> dict:
     base = base.replace(total_steps=steps)
     parse_grid(args.grid, base)  # refuses a key given twice on the command line, before the preset's merge
     # a --grid key replaces the preset's values for that key
-    by_key = {_grid_key(item): item for item in list(preset.grid if preset else ()) + list(args.grid)}
+    by_key = {grid_key(item): item for item in list(preset.grid if preset else ()) + list(args.grid)}
     grid = parse_grid(list(by_key.values()), base)
     seeds = args.seeds if args.seeds is not None else (preset.seeds if preset else 4)
     return {"preset": args.preset, "base": artifacts.config_dict(base), "grid": {k: [list(v) if isinstance(v, tuple) else v for v in vs] for k, vs in grid.items()},
             "seeds": seeds, "stop_when_solved": args.stop_when_solved or bool(preset and preset.stop_when_solved)}
-
-
-def _grid_key(item: str) -> str:
-    return item.partition("=")[0].strip().replace("-", "_")
 
 
 def _groups(spec: dict) -> list[Group]:
@@ -226,7 +222,7 @@ def _prepare_here(out: Path, spec: dict, force: bool):
     same = (out / SPEC).is_file() and not force
     if same and artifacts.read_json(out / SPEC) != spec:
         raise FileExistsError(f"--out {out} holds a different sweep ({SPEC} differs); choose another folder or pass --force")
-    if not same and out.is_dir() and any(p.name != artifacts.LOCK for p in out.iterdir()) and not force:
+    if not same and artifacts.holds_files(out) and not force:
         raise FileExistsError(f"--out {out} already holds files that are not a sweep; choose another folder or pass --force")
     held = artifacts.lock(artifacts.make_out(out))
     if same:

@@ -91,7 +91,7 @@ def _start(args: Args, argv: list[str]):
                                                       "config": artifacts.config_dict(args.config)}, indent=2))
         return args, args.config, out, held
     out = Path(args.resume)
-    given = [flag for flag in fields_in(argv).values()] + [
+    given = list(fields_in(argv).values()) + [
         a.partition("=")[0] for a in argv if a.partition("=")[0] in ("--seed", "--preset", "--out", "--full-budget",
                                                                       "--no-full-budget", "--track")]
     if given:
