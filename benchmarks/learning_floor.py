@@ -9,7 +9,7 @@ seed with ``learned`` (the test's rule) and writes the pass count per algorithm 
 seen and at the interval's low end. Run it under ``XLA_FLAGS=--xla_cpu_max_isa=AVX`` (or AVX2, ...) too: each
 ISA is another set of trajectories. Writes benchmarks/results/learning_floor[-<isa>].json.
 
-    python -m benchmarks.learning_floor [--seeds 32] [--algorithms ddpg td3 ...]
+    python -m benchmarks.learning_floor [--seeds 32] [--algorithms ddpg td3 ...] [--set alpha_init=1 ...]
 """
 from __future__ import annotations
 
@@ -23,19 +23,22 @@ import numpy as np
 from jaxddpg.config import Config
 from jaxddpg.episodes import episodes
 
-STEPS = {"ddpg": 8_000, "ddpg-independent": 8_000, "maddpg": 12_000, "td3": 12_000}
+STEPS = {"ddpg": 8_000, "ddpg-independent": 8_000, "maddpg": 12_000, "td3": 12_000, "sac": 8_000, "masac": 12_000, "crossq": 8_000}
 """The test's budget per algorithm, in env steps of one env (1k of them the random warm-up):
-a learner per racket (maddpg) and one that updates its actor every other step (td3) need more."""
+a learner per racket (maddpg, masac) and one that updates its actor every other step (td3)
+need more."""
 SEEDS, NEEDED = 4, 2
 """The test's rule: at least NEEDED of SEEDS seeds (0..SEEDS-1) learn."""
 RANDOM_AVERAGE, RANDOM_LENGTH = 0.0156, 18
 """The random policy's average episode score and length on Tennis (tests/test_env.py)."""
 
 
-def config(algorithm: str, steps: int | None = None) -> Config:
-    """The test's config of ``algorithm``: its defaults at ``STEPS`` (or ``steps``), batch 256."""
+def config(algorithm: str, steps: int | None = None, **changes) -> Config:
+    """The test's config of ``algorithm``: its defaults at ``STEPS`` (or ``steps``), batch 256
+    (and ``changes``, for a measurement off the test's config)."""
     steps = steps or STEPS[algorithm]
-    return Config(algorithm=algorithm, total_steps=steps, batch_size=256, buffer_size=2 * steps, chunk_steps=steps, eval_episodes=0)
+    return Config(algorithm=algorithm, total_steps=steps, batch_size=256, buffer_size=2 * steps, chunk_steps=steps, eval_episodes=0,
+                  **changes)
 
 
 def learned(scores: np.ndarray, lengths: np.ndarray) -> bool:
@@ -44,13 +47,13 @@ def learned(scores: np.ndarray, lengths: np.ndarray) -> bool:
     return bool(len(scores) >= 100 and scores[-100:].mean() > 0.05 and lengths[-100:].mean() > 22)
 
 
-def seeds_learned(algorithm: str, seeds: int, first: int = 0, steps: int | None = None) -> list[bool]:
+def seeds_learned(algorithm: str, seeds: int, first: int = 0, steps: int | None = None, **changes) -> list[bool]:
     """Whether each of ``seeds`` runs of ``algorithm``'s test config (seeds first, first+1, ...) learned."""
     import jax
 
     from jaxddpg.runner import run
 
-    r = run(config(algorithm, steps), np.stack([jax.random.PRNGKey(s) for s in range(first, first + seeds)]),
+    r = run(config(algorithm, steps, **changes), np.stack([jax.random.PRNGKey(s) for s in range(first, first + seeds)]),
             progress=False, stop_when_solved=False)
     return [learned(*episodes(r.log.done[i], r.log.score[i], r.log.length[i])) for i in range(seeds)]
 
@@ -77,17 +80,23 @@ def main() -> None:
     compile_cache.enable()
     from benchmarks.common import count, read, seed_number, table, write
     from jaxddpg import AGENTS
+    from jaxddpg.grid import parse_grid
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=32)
     parser.add_argument("--first-seed", type=seed_number, default=0)
     parser.add_argument("--algorithms", nargs="+", choices=list(AGENTS), default=list(AGENTS))
     parser.add_argument("--total-steps", type=count, default=None, help="instead of the test's budget (STEPS)")
+    parser.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE", help="config fields changed from the test's")
     args = parser.parse_args()
+    try:
+        changes = {k: v[0] for k, v in parse_grid(args.set, config(args.algorithms[0])).items()}
+    except ValueError as e:
+        parser.error(str(e))
     isa = re.search(r"--xla_cpu_max_isa=(\w+)", os.environ.get("XLA_FLAGS", ""))
     results, rows = {}, []
     for name in args.algorithms:
-        passed = seeds_learned(name, args.seeds, args.first_seed, args.total_steps)
+        passed = seeds_learned(name, args.seeds, args.first_seed, args.total_steps, **changes)
         k = sum(passed)
         low, high = clopper_pearson(k, args.seeds)
         steps = config(name, args.total_steps).total_steps
@@ -97,9 +106,10 @@ def main() -> None:
                      f"{rule_fails(low):.3f}",
                      ", ".join(str(args.first_seed + i) for i, ok in enumerate(passed) if not ok) or "-"])
         print(rows[-1], flush=True)
-    name = "learning_floor" + (f"-{isa.group(1).lower()}" if isa else "") + (f"-{args.total_steps}" if args.total_steps else "")
+    name = ("learning_floor" + (f"-{isa.group(1).lower()}" if isa else "") + (f"-{args.total_steps}" if args.total_steps else "")
+            + "".join(f"-{k}={v}" for k, v in changes.items()))
     earlier = (read(name) or {}).get("algorithms", {})  # the algorithms this run did not measure are kept
-    write(name, {"seeds": args.seeds, "first_seed": args.first_seed, "rule": f"{NEEDED} of {SEEDS}",
+    write(name, {"seeds": args.seeds, "first_seed": args.first_seed, "rule": f"{NEEDED} of {SEEDS}", "set": changes,
                  "max_isa": isa.group(1) if isa else None, "algorithms": earlier | results})
     print(table(["algorithm", "env steps", "seeds learned", "95% interval", f"P({NEEDED}-of-{SEEDS} fails) at the rate seen",
                  "at the interval's low end",

@@ -55,6 +55,15 @@ def _mpe_spread(max_steps: int | None):
     return SimpleSpread(**({} if max_steps is None else {"max_steps": max_steps}))
 
 
+def _gymnax(name: str):
+    def make(max_steps: int | None):
+        from envs.gymnax import Gymnax
+
+        return Gymnax(name, max_steps)
+
+    return make
+
+
 @dataclass(frozen=True)
 class EnvEntry:
     """make(max_steps, **options) builds the env (max_steps None: its own limit); options names
@@ -73,6 +82,9 @@ ENVS = {
                        options=("ball_velocity_bug",)),
     "jaxmarl/MPE_simple_spread_v3": EnvEntry(_mpe_spread, 3, Task("mean", 100, None),
                                              "JaxMARL's MPE simple_spread, 3 agents, continuous actions"),
+    # the usual solved line, -200, as both the training average's target and a greedy mark
+    "gymnax/Pendulum-v1": EnvEntry(_gymnax("Pendulum-v1"), 1, Task("sum", 100, -200.0, (-200.0,)),
+                                   "gymnax's Pendulum-v1 (Gymnasium's swing-up), one agent"),
 }
 RENAMED = {"mpe-spread": "jaxmarl/MPE_simple_spread_v3"}
 """Earlier names of envs, refused with their new one."""

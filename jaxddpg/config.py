@@ -11,11 +11,15 @@ from functools import cache
 
 from envs.registry import ENVS, SCORES, taking
 from envs.registry import check_name as check_env
-from jaxddpg.agents import AGENTS
+from jaxddpg.agents import AGENTS, SAMPLING, TARGETLESS
 
-NORMS = ("none", "layer", "batch")
+NORMS = ("none", "layer", "batch", "renorm")
 NOISES = ("ou", "gaussian")
 REPLAYS = ("uniform", "prioritized")
+NOISY = tuple(a for a in AGENTS if a not in SAMPLING)
+"""The algorithms that explore with noise added to a deterministic policy."""
+TARGETED = tuple(a for a in AGENTS if a not in TARGETLESS)
+"""The algorithms with target networks, which tau moves."""
 
 
 def traced(default: float, **read_with: tuple[str, ...]):
@@ -49,10 +53,13 @@ class Config:
     algorithm: str = "ddpg"
     """Learner: ddpg (one actor-critic shared by all agents), ddpg-independent (one per agent,
     each on its own observation), maddpg (per-agent actors, centralised critics), td3 (shared,
-    twin critics, target smoothing, delayed actor)."""
+    twin critics, target smoothing, delayed actor), sac (shared, tanh-Gaussian actor, twin
+    critics, learned temperature), masac (per-agent SAC actors, centralised twin critics),
+    crossq (shared SAC without targets, batch renorm, one critic batch of s and s')."""
     env: str = "tennis"
-    """Multi-agent env: tennis (Unity ML-Agents v0.4 Tennis) or jaxmarl/MPE_simple_spread_v3
-    (JaxMARL's MPE simple_spread with continuous actions; needs the ``jaxmarl`` extra)."""
+    """Env (``envs.registry``): tennis (Unity ML-Agents v0.4 Tennis), jaxmarl/MPE_simple_spread_v3
+    (JaxMARL's MPE simple_spread with continuous actions; the ``jaxmarl`` extra) or
+    gymnax/Pendulum-v1 (one agent; the ``gymnax`` extra)."""
     total_steps: int = 300_000
     """Env-step budget per seed (each env step moves every agent once, in every parallel env)."""
     num_envs: int = 1
@@ -80,37 +87,44 @@ class Config:
     weight_decay: float = traced(0.0)
     """L2 weight decay of the critic, added to its gradient as torch Adam's weight_decay does
     (the write-up: 1e-4, which made most runs here collapse to a racket that never touches the ball)."""
-    tau: float = traced(2e-2)
+    tau: float = traced(2e-2, algorithm=TARGETED)
     """Soft target update rate, target <- tau * online + (1 - tau) * target after each update
     (the write-up: 1e-3)."""
-    tau_early: float = traced(0.0)
+    tau_early: float = traced(0.0, algorithm=TARGETED)
     """tau used instead while the run's 100-episode average is below tau_early_below (0: off).
     A public Tennis DDPG by the write-up's author sets tau 0.2 below 0.15, then 0.045."""
-    tau_early_below: float = traced(0.15)
+    tau_early_below: float = traced(0.15, algorithm=TARGETED)
     """The 100-episode average under which tau_early applies."""
     grad_clip: float = traced(1.0)
     """Global-norm clip of the critic gradient (the write-up clipped the critic); 0 disables it."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden-layer widths of both the actor and the critic."""
-    norm: str = "batch"
-    """Normalisation after the first hidden layer: none, layer, or batch (the write-up's choice)."""
-    noise: str = "ou"
+    norm: str = option("batch", algorithm=tuple(a for a in AGENTS if a not in TARGETLESS))
+    """Normalisation: none, layer or batch after the first hidden layer (batch: the write-up's
+    choice), or renorm, batch renormalisation of the input and after every hidden layer
+    (crossq's placement, which crossq always uses)."""
+    noise: str = option("ou", algorithm=NOISY)
     """Exploration noise: ou (Ornstein-Uhlenbeck, per agent and per env) or gaussian."""
-    ou_theta: float = traced(0.15, noise=("ou",))
+    ou_theta: float = traced(0.15, algorithm=NOISY, noise=("ou",))
     """OU mean reversion per env step."""
-    ou_sigma: float = traced(0.3)
+    ou_sigma: float = traced(0.3, algorithm=NOISY)
     """OU (or Gaussian) exploration noise scale (the write-up: 0.2)."""
-    noise_decay: float = traced(0.9999)
+    noise_decay: float = traced(0.9999, algorithm=NOISY)
     """Noise scale multiplier per env step (1 keeps it constant); 0.9999 leaves 37% of the
     noise after 10k env steps and reaches the floor after 30k."""
-    noise_min: float = traced(0.05)
+    noise_min: float = traced(0.05, algorithm=NOISY)
     """Floor of the decayed noise scale, as a fraction of the initial scale."""
-    policy_delay: int = option(2, algorithm=("td3",))
-    """td3: critic updates per actor and target update (Fujimoto et al. 2018: 2)."""
+    policy_delay: int | None = option(None, algorithm=("td3", "crossq"))
+    """td3, crossq: critic updates per actor update (and td3's target update); None: the
+    paper's, td3 2 (Fujimoto et al. 2018), crossq 3 (Bhatt et al. 2024)."""
     target_noise: float = traced(0.2, algorithm=("td3",))
     """td3: std of the Gaussian noise on the target action (target policy smoothing)."""
     target_noise_clip: float = traced(0.5, algorithm=("td3",))
     """td3: the target noise is clipped to +-this."""
+    alpha_init: float = traced(0.01, algorithm=SAMPLING)
+    """sac, masac, crossq: the temperature alpha at the start, learned from there towards the
+    target entropy -|A| (SB3 and CleanRL start at 1, an entropy bonus that outweighs Tennis's
+    0.1 per hit for thousands of updates: docs/algorithms.md)."""
     learning_starts: int = 1_000
     """Env steps of uniform random actions, filling the buffer, before the first update."""
     updates_per_step: int = 1
@@ -139,6 +153,16 @@ class Config:
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
+
+    def for_algorithm(self, algorithm: str) -> "Config":
+        """This config with another algorithm, the settings that algorithm does not read back
+        at their defaults (crossq: norm and tau; sac: the noise settings): one base for a
+        table of algorithms."""
+        values = {**{f.name: getattr(self, f.name) for f in dataclasses.fields(self)}, "algorithm": algorithm}
+        for f in dataclasses.fields(self):  # in order: a setting another one's reading depends on comes first
+            if any(values[setting] not in allowed for setting, allowed in f.metadata.get("read_with", {}).items()):
+                values[f.name] = f.default
+        return Config(**values)
 
     def hyper(self):
         """This config's traced hyperparameters for its algorithm, as float32 scalars."""
@@ -240,10 +264,11 @@ def validate(c: Config) -> None:
     """Raises ValueError naming the first bad field."""
     ints = {
         "total_steps": 1, "num_envs": 1, "batch_size": 1, "buffer_size": 1, "learning_starts": 0,
-        "updates_per_step": 1, "update_every": 1, "chunk_steps": 1, "policy_delay": 1, "eval_episodes": 0,
+        "updates_per_step": 1, "update_every": 1, "chunk_steps": 1, "eval_episodes": 0,
     }
-    if c.max_episode_steps is not None:
-        ints["max_episode_steps"] = 1
+    for name in ("max_episode_steps", "policy_delay"):
+        if getattr(c, name) is not None:
+            ints[name] = 1
     for name, low in ints.items():
         v = getattr(c, name)
         if not isinstance(v, int) or isinstance(v, bool):
@@ -267,7 +292,7 @@ def validate(c: Config) -> None:
             _fail(name, v, "is 0 in float32, the dtype the run computes in")
     if not 0.0 <= c.gamma <= 1.0:
         _fail("gamma", c.gamma, "must be in [0, 1]")
-    for name in ("lr_actor", "lr_critic"):
+    for name in ("lr_actor", "lr_critic", "alpha_init"):
         if getattr(c, name) <= 0:
             _fail(name, getattr(c, name), "must be > 0")
     if not 0.0 < c.tau <= 1.0:

@@ -25,6 +25,11 @@ _TYPES = typing.get_type_hints(Config)
 
 def _parse_value(key: str, text: str):
     kind = _TYPES[key]
+    options = [t for t in typing.get_args(kind) if t is not type(None)]
+    if type(None) in typing.get_args(kind):  # int | None: "none" is None, anything else the int
+        if text.strip().lower() == "none":
+            return None
+        (kind,) = options
     try:
         if kind is bool:
             if text.lower() not in ("true", "false", "1", "0"):

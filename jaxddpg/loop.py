@@ -198,7 +198,10 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
         return jax.lax.scan(write, buf, sampled)[0]
 
     def learning_hyper(carry: Carry, hyper):
-        """hyper with the tau schedule applied (tau_early while the average is low)."""
+        """hyper with the tau schedule applied (tau_early while the average is low), where
+        the algorithm has targets to move."""
+        if not hasattr(hyper, "tau"):
+            return hyper
         low = (hyper.tau_early > 0) & (window_average(carry.recent, carry.episodes) < hyper.tau_early_below)
         return hyper._replace(tau=jnp.where(low, hyper.tau_early, hyper.tau))
 

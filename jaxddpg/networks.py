@@ -71,12 +71,57 @@ def _product_bwd(res, g):
 _product.defvjp(_product_fwd, _product_bwd)
 
 
+class BatchRenorm(nn.Module):
+    """Batch renormalisation (Ioffe 2017) of feature-major x (F, B), as CrossQ uses it.
+
+    Training normalises by the batch's statistics, corrected towards the running ones by
+    r = std_B / std_run (clipped to [1/R_MAX, R_MAX]) and d = (mean_B - mean_run) / std_run
+    (clipped to [-D_MAX, D_MAX]) once ``warmup`` training calls have passed (plain batch norm
+    before), and updates the running averages; evaluation uses the running averages."""
+
+    momentum: float = 0.99
+    warmup: int = 100_000
+    epsilon: float = 1e-3
+
+    @nn.compact
+    def __call__(self, x, train: bool):
+        f = x.shape[0]
+        run_mean = self.variable("batch_stats", "mean", lambda: jnp.zeros(f))
+        run_var = self.variable("batch_stats", "var", lambda: jnp.ones(f))
+        calls = self.variable("batch_stats", "calls", lambda: jnp.int32(0))
+        scale, bias = self.param("scale", nn.initializers.ones, (f,)), self.param("bias", nn.initializers.zeros, (f,))
+        if train and not self.is_initializing():
+            mean = jnp.mean(x, axis=1)
+            var = jnp.maximum(jnp.mean(x * x, axis=1) - mean * mean, 0.0)  # as flax's BatchNorm computes it
+            inv, run_inv = jax.lax.rsqrt(var + self.epsilon), jax.lax.rsqrt(run_var.value + self.epsilon)
+            r = jax.lax.stop_gradient(jnp.clip(run_inv / inv, 1 / R_MAX, R_MAX))
+            d = jax.lax.stop_gradient(jnp.clip((mean - run_mean.value) * run_inv, -D_MAX, D_MAX))
+            warm = calls.value >= self.warmup
+            y = (x - mean[:, None]) * inv[:, None]
+            y = jnp.where(warm, y * r[:, None] + d[:, None], y)
+            run_mean.value = self.momentum * run_mean.value + (1 - self.momentum) * mean
+            run_var.value = self.momentum * run_var.value + (1 - self.momentum) * var
+            calls.value = calls.value + 1
+        else:
+            y = (x - run_mean.value[:, None]) * jax.lax.rsqrt(run_var.value + self.epsilon)[:, None]
+        return y * scale[:, None] + bias[:, None]
+
+
+R_MAX, D_MAX = 3.0, 5.0  # the renorm clips of CrossQ's implementations
+
+
 class _Trunk(nn.Module):
+    """The hidden layers. norm "layer" or "batch": after the first layer's product; "renorm":
+    batch renormalisation of the input and after every hidden layer's activation (CrossQ's
+    placement, and its running-average momentum 0.99)."""
+
     hidden: Sequence[int]
     norm: str
 
     @nn.compact
     def __call__(self, x, train: bool):
+        if self.norm == "renorm":  # per feature, so each input part on its own is the concatenation's
+            x = tuple(BatchRenorm()(p, train) for p in x) if isinstance(x, tuple) else BatchRenorm()(x, train)
         for i, width in enumerate(self.hidden):
             x = Dense(width)(x)
             if i == 0 and self.norm == "layer":
@@ -84,6 +129,8 @@ class _Trunk(nn.Module):
             elif i == 0 and self.norm == "batch":
                 x = nn.BatchNorm(use_running_average=not train, momentum=0.9, axis=0)(x)
             x = nn.relu(x)
+            if self.norm == "renorm":
+                x = BatchRenorm()(x, train)
         return x
 
 
@@ -105,6 +152,22 @@ class Actor(nn.Module):
         x, back = _feature_major(obs)
         x = _Trunk(self.hidden, self.norm)(x, train)
         return back(jnp.tanh(Dense(self.action_size, kernel_init=_small_uniform)(x)))
+
+
+class GaussianActor(Actor):
+    """obs (..., O) -> (mean, log_std), each (..., A): the Gaussian whose sample's tanh is the
+    action (SAC). log_std is squashed into [LOG_STD_MIN, LOG_STD_MAX], as in CleanRL's SAC,
+    so an early step cannot make the policy a point or flat."""
+
+    @nn.compact
+    def __call__(self, obs, train: bool = False):
+        x, back = _feature_major(obs)
+        x = _Trunk(self.hidden, self.norm)(x, train)
+        mean, log_std = jnp.split(back(Dense(2 * self.action_size, kernel_init=_small_uniform)(x)), 2, axis=-1)
+        return mean, LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (jnp.tanh(log_std) + 1.0)
+
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
 class Critic(nn.Module):

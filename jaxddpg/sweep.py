@@ -29,6 +29,7 @@ from jax.experimental import multihost_utils
 
 from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
+from jaxddpg.agents import AGENTS
 from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count, check_read, check_seconds
 from jaxddpg.devices import set_up_process, unroll_threefry_on_cpu
 from jaxddpg.loop import task_of
@@ -61,10 +62,10 @@ PRESETS = {
     "fast": Preset("the fast preset (jaxddpg.config.FAST: many envs per seed) on 8 seeds, each stopping once solved",
                    8, 40_000, base=FAST, stop_when_solved=True),
     "algorithms": Preset("every algorithm on 8 seeds with one budget (docs/results.md, the comparison)", 8, 100_000,
-                         grid=("algorithm=ddpg,ddpg-independent,maddpg,td3",)),
+                         grid=("algorithm=" + ",".join(AGENTS),)),
     "study": Preset("algorithm x replay (uniform, prioritized) on 16 seeds, each the full 100k env steps (the README's "
                     "controlled comparison; resumable, several hours on 2 cores)", 16, 100_000,
-                    grid=("algorithm=ddpg,ddpg-independent,maddpg,td3", "replay=uniform,prioritized")),
+                    grid=("algorithm=" + ",".join(AGENTS), "replay=uniform,prioritized")),
 }
 
 

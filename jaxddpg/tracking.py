@@ -18,13 +18,14 @@ from jaxddpg import noise
 from jaxddpg.loop import window_average
 
 KINDS = ("tensorboard", "wandb")
-METRICS = ("critic_loss", "actor_loss", "q_mean", "q_max", "q_min")
+METRICS = ("critic_loss", "actor_loss", "q_mean", "q_max", "q_min", "alpha")
 
 
 def chunk_scalars(chunk, i: int) -> dict[str, float]:
     """Run ``i``'s scalars of a ``runner.ChunkReport``: averages over the chunk's updates
-    (per-agent learners: over agents too), its episodes' mean and best score, the moving
-    average, the noise scale at the chunk's end, the greedy score and env steps/s."""
+    (per-agent learners: over agents too; the SAC family's temperature among them), its
+    episodes' mean and best score, the moving average, the noise scale at the chunk's end,
+    the greedy score and env steps/s."""
     log = chunk.log
     out = {}
     done = np.asarray(log.done[i], bool)

@@ -8,6 +8,12 @@ from jaxddpg.config import Config
 TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size=64, hidden=(16, 16), chunk_steps=100, norm="none",
               eval_episodes=0)  # the greedy evaluation has its own tests (test_trainer.py)
 """A test that needs another static field changes only that one."""
+PRIORITIZED = TINY.replace(env="jaxmarl/MPE_simple_spread_v3", replay="prioritized")
+"""TINY on MPE simple_spread (3 agents, 18 observations, 5 actions: none of Tennis's shapes)
+with prioritised replay: where each algorithm's prioritised-replay guarantees are checked."""
+SETTINGS = {"tennis-uniform": TINY, "mpe-prioritized": PRIORITIZED}
+RUNS = 3
+"""Runs per run set in the guarantees' tests: 3 over the suite's 2 devices, padded to 4."""
 GRID = ("buffer_size=2048", "batch_size=64", "learning_starts=100", "chunk_steps=100", "norm=none", "hidden=16x16", "eval_episodes=0")
 """TINY as sweep --grid items (with --total-steps 300)."""
 

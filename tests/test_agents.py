@@ -12,7 +12,7 @@ import pytest
 from flax import struct
 
 from jaxddpg import replay
-from jaxddpg.agents import AGENTS, Agent, Spec
+from jaxddpg.agents import AGENTS, SAMPLING, Agent, Spec
 from jaxddpg.agents.base import apply
 from jaxddpg.agents.ddpg import networks
 from jaxddpg.config import Config
@@ -20,16 +20,16 @@ from jaxddpg.loop import make_train
 from jaxddpg.devices import runs_sharding
 from jaxddpg import runner
 from jaxddpg.runner import _Program, run
-from shared import TINY
+from shared import RUNS, SETTINGS, TINY
 
 ALGORITHMS = list(AGENTS)
-# the guarantees hold for every algorithm, and with prioritised replay for each kind of unit
-LEARNERS = [(a, "uniform") for a in ALGORITHMS] + [("ddpg", "prioritized"), ("maddpg", "prioritized")]
+# the guarantees hold for every algorithm, with uniform replay on Tennis and prioritised replay on MPE
+LEARNERS = [(a, setting) for a in ALGORITHMS for setting in SETTINGS]
 SPEC = Spec(num_agents=2, obs_size=24, action_size=2, num_envs=3)
 
 
 def _agent(algorithm, **changes):
-    c = TINY.replace(algorithm=algorithm, **changes)
+    c = TINY.for_algorithm(algorithm).replace(**changes)
     return c, AGENTS[algorithm](c, SPEC)
 
 
@@ -59,13 +59,16 @@ def test_shapes_of_acting_and_updating(algorithm):
     assert action.shape == greedy.shape == (3, 2, 2) and float(jnp.abs(action).max()) <= 1.0
     assert _changed(action, greedy) and same is state  # noise only when exploring
     np.testing.assert_allclose(agent.policy(agent.export(state)["actor"], obs), greedy, atol=1e-6)
-    assert int(after.exploration.step) == 1 and after.exploration.noise.shape == (3, 2, 2)
+    if algorithm in SAMPLING:  # a draw from the policy: the key decides it, and there is no noise state
+        other, _ = agent.act(state, obs, first, jax.random.PRNGKey(3), c.hyper(), True)
+        assert after.exploration is None and _changed(action, other)
+    else:
+        assert int(after.exploration.step) == 1 and after.exploration.noise.shape == (3, 2, 2)
     new, metrics, td_error = jax.jit(agent.update)(state, _batch(agent, jax.random.PRNGKey(3)), None, jax.random.PRNGKey(4), c.hyper())
     assert td_error.shape == (64,) and bool(jnp.all(jnp.isfinite(td_error)))
     chex.assert_trees_all_equal_shapes(new, state)
-    per_agent = algorithm in ("ddpg-independent", "maddpg")
     for name in ("critic_loss", "actor_loss", "q_mean"):
-        assert metrics[name].shape == ((2,) if per_agent else ())
+        assert metrics[name].shape == ((2,) if agent.unit == "row" else ())  # the row learners have one learner per agent
 
 
 @pytest.mark.parametrize("algorithm", ["ddpg", "ddpg-independent", "maddpg"])
@@ -103,6 +106,77 @@ def test_td3_delays_its_actor_and_targets_and_smooths_the_target_action():
     assert noisy[0] != noisy[1]
     plain = losses(c.hyper()._replace(target_noise=jnp.float32(0.0)))
     assert plain[0] == plain[1]
+
+
+@pytest.mark.parametrize("algorithm", ["sac", "masac"])
+def test_sac_steps_its_actor_twin_critics_and_temperature_and_moves_the_targets_by_tau(algorithm):
+    c, agent = _agent(algorithm)
+    state = agent.init(jax.random.PRNGKey(0))
+    new, metrics, _ = jax.jit(agent.update)(state, _batch(agent, jax.random.PRNGKey(1)), None, jax.random.PRNGKey(2), c.hyper())
+    old_l, new_l = state.learner, new.learner
+    for name in ("actor", "critic", "critic_target", "log_alpha", "actor_opt", "critic_opt", "alpha_opt"):
+        assert _changed(getattr(old_l, name), getattr(new_l, name)), name
+    twin = lambda l, k: jax.tree.map(lambda x: x[:, k] if agent.unit == "row" else x[k], l.critic)  # (agents, twins) or (twins,)
+    assert _changed(twin(old_l, 0), twin(new_l, 0)) and _changed(twin(old_l, 1), twin(new_l, 1))
+    expected = jax.tree.map(lambda t, o: (1 - c.tau) * t + c.tau * o, old_l.critic_target, new_l.critic)
+    chex.assert_trees_all_close(new_l.critic_target, expected, rtol=1e-5, atol=1e-7)
+    # a new policy (std ~0.2 per action) is wider than the target entropy -|A|: the temperature falls from alpha_init
+    np.testing.assert_array_equal(metrics["alpha"], np.float32(c.alpha_init))
+    assert np.all(np.asarray(new_l.log_alpha) < 0.0)
+
+
+def test_crossq_fits_its_critics_on_s_and_s_next_in_one_batch_without_targets_and_delays_its_actor():
+    c, agent = _agent("crossq")
+    state = agent.init(jax.random.PRNGKey(0))
+    assert not hasattr(state.learner, "critic_target")
+    batch = _batch(agent, jax.random.PRNGKey(1))
+    update = jax.jit(agent.update)
+    one, _, _ = update(state, batch, None, jax.random.PRNGKey(2), c.hyper())
+    # the critics' input renorm saw the 2B rows of (s, a) and (s', a'): its running mean moved from 0
+    # by 1 - momentum towards their joint mean
+    seen = one.learner.critic["batch_stats"]["_Trunk_0"]["BatchRenorm_0"]["mean"]  # (twins, obs)
+    joint = np.concatenate([np.asarray(batch.obs), np.asarray(batch.next_obs)]).mean(0)
+    np.testing.assert_allclose(seen, np.broadcast_to(0.01 * joint, seen.shape), rtol=1e-4, atol=1e-6)
+    assert _changed(state.learner.critic["params"], one.learner.critic["params"])
+    two, _, _ = update(one, batch, None, jax.random.PRNGKey(3), c.hyper())
+    three, m, _ = update(two, batch, None, jax.random.PRNGKey(4), c.hyper())
+    for name in ("actor", "log_alpha", "actor_opt"):  # held for 2 updates, stepped on the 3rd (policy_delay 3)
+        assert not _changed(getattr(state.learner, name), getattr(two.learner, name)), name
+        assert _changed(getattr(two.learner, name), getattr(three.learner, name)), name
+    assert float(m["actor_loss"]) != 0.0
+
+
+def test_batch_renorm_is_batch_norm_until_warm_and_then_normalises_by_the_running_statistics():
+    from jaxddpg.networks import BatchRenorm
+
+    x = jax.random.normal(jax.random.PRNGKey(0), (3, 256)) * jnp.array([[2.0], [0.5], [1.0]]) + 1.0  # (features, batch)
+    variables = BatchRenorm(warmup=1).init(jax.random.PRNGKey(1), x, train=False)
+    batch_norm = (x - x.mean(1, keepdims=True)) / jnp.sqrt(x.var(1, keepdims=True) + 1e-3)
+    cold, stats = BatchRenorm(warmup=1).apply(variables, x, train=True, mutable=["batch_stats"])
+    np.testing.assert_allclose(cold, batch_norm, rtol=1e-4, atol=1e-5)
+    run = stats["batch_stats"]
+    np.testing.assert_allclose(run["mean"], 0.01 * x.mean(1), rtol=1e-5)
+    np.testing.assert_allclose(run["var"], 0.99 + 0.01 * x.var(1), rtol=1e-5)
+    # once warm, training values are those of the running statistics (r and d within their clips here)
+    shifted = {**variables, "batch_stats": {**run, "mean": x.mean(1) + 0.1, "var": x.var(1) * 1.2}}
+    warm, _ = BatchRenorm(warmup=1).apply(shifted, x, train=True, mutable=["batch_stats"])
+    by_running = (x - shifted["batch_stats"]["mean"][:, None]) / jnp.sqrt(shifted["batch_stats"]["var"][:, None] + 1e-3)
+    np.testing.assert_allclose(warm, by_running, rtol=1e-4, atol=1e-4)
+    evaluated = BatchRenorm(warmup=1).apply(shifted, x, train=False)
+    np.testing.assert_allclose(evaluated, by_running, rtol=1e-4, atol=1e-4)
+
+
+def test_the_tanh_gaussian_log_probability_is_the_density_after_the_change_of_variables():
+    from scipy.stats import norm
+
+    from jaxddpg.agents.sac import squash
+
+    mean, log_std, eps = np.array([[0.3, -1.2]]), np.array([[-0.5, 0.4]]), np.array([[0.7, -1.9]])
+    action, log_prob = squash((jnp.asarray(mean), jnp.asarray(log_std)), jnp.asarray(eps))
+    u = mean + np.exp(log_std) * eps
+    np.testing.assert_allclose(action, np.tanh(u), rtol=1e-6)
+    want = np.sum(norm.logpdf(u, mean, np.exp(log_std)) - np.log(1 - np.tanh(u) ** 2), axis=-1)
+    np.testing.assert_allclose(log_prob, want, rtol=1e-5)
 
 
 def test_maddpg_critics_read_the_other_agents_observation_and_action():
@@ -189,34 +263,34 @@ def test_a_plug_in_agent_of_the_wrong_shapes_is_named_at_trace_time():
         jax.eval_shape(make_train(TINY.replace(num_envs=2), agent=wrong_td), jax.random.PRNGKey(0))
 
 
-@pytest.mark.parametrize("algorithm, replay_kind", LEARNERS)
-def test_same_seed_same_numbers_and_chunks_equal_one_long_scan(algorithm, replay_kind):
-    c = TINY.replace(algorithm=algorithm, replay=replay_kind)
-    keys = jax.random.split(jax.random.PRNGKey(11), 2)
-    a = run(c, keys, progress=False, stop_when_solved=False)  # 3 chunks of 100 steps
-    b = run(c, keys, progress=False, stop_when_solved=False)
-    # one scan of 300 (with prioritised replay, the resume test below crosses the chunk boundaries)
-    long = [run(c.replace(chunk_steps=300), keys, progress=False, stop_when_solved=False)] if replay_kind == "uniform" else []
-    for other in (b, *long):
-        chex.assert_trees_all_equal(a.log, other.log)
-        chex.assert_trees_all_equal(jax.tree.map(np.asarray, a.carry.agent), jax.tree.map(np.asarray, other.carry.agent))
+def _keys():
+    return jax.random.split(jax.random.PRNGKey(4), RUNS)
+
+
+@pytest.mark.parametrize("algorithm, setting", LEARNERS)
+def test_same_seed_same_numbers(algorithm, setting):
+    c = SETTINGS[setting].for_algorithm(algorithm)
+    a = run(c, _keys(), progress=False, stop_when_solved=False)  # 3 chunks of 100 steps
+    b = run(c, _keys(), progress=False, stop_when_solved=False)
+    chex.assert_trees_all_equal(a.log, b.log)
+    chex.assert_trees_all_equal(jax.tree.map(np.asarray, a.carry), jax.tree.map(np.asarray, b.carry))
     assert not np.array_equal(a.log.metrics["critic_loss"][0], a.log.metrics["critic_loss"][1])  # the seeds differ
     assert a.log.updated[0, c.learning_starts - 1] and not a.log.updated[0, c.learning_starts - 2]
-    assert len(_Program.get(c, runs_sharding(2)[0], 1)._compiled) == 1 + len(long)  # one program per chunk length, none retraced
+    assert len(_Program.get(c, runs_sharding(RUNS)[0], 1)._compiled) == 1  # one program for the chunk length, not retraced
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
-def test_a_run_set_sharded_over_the_devices_gives_each_run_its_numbers_alone(algorithm):
-    """3 runs over the 2 devices (padded to 4: two slots, dealt round the devices) against
-    each run alone on one device, for every algorithm. Uniform replay: prioritised replay's
-    importance-weighted loss is deterministic on a fixed layout (above), but XLA:CPU rounds
-    its gradient differently across layouts, at ~1e-5 relative."""
-    c = TINY.replace(algorithm=algorithm)
-    keys = jax.random.split(jax.random.PRNGKey(5), 3)
-    together = run(c, keys, progress=False, stop_when_solved=False)
+def test_each_run_alone_in_one_long_scan_gets_its_numbers_from_the_sharded_chunked_set(algorithm):
+    """3 runs over the 2 devices (padded to 4: two slots, dealt round the devices) in chunks
+    of 100 steps, against each run alone on one device in one scan of 300, for every
+    algorithm: sharding, padding and chunking change no number. Uniform replay: prioritised
+    replay's importance-weighted loss is deterministic on a fixed layout (above), but XLA:CPU
+    rounds its gradient differently across layouts, at ~1e-5 relative."""
+    c = TINY.for_algorithm(algorithm)
+    together = run(c, _keys(), progress=False, stop_when_solved=False)
     assert (together.layout.devices, together.layout.slots) == (2, 2)
-    for i in range(3):
-        alone = run(c, keys[i:i + 1], progress=False, stop_when_solved=False)
+    for i in range(RUNS):
+        alone = run(c.replace(chunk_steps=c.total_steps), _keys()[i:i + 1], progress=False, stop_when_solved=False)
         assert alone.layout.devices == 1
         chex.assert_trees_all_equal(alone.log, jax.tree.map(lambda x: x[i:i + 1], together.log))
         chex.assert_trees_all_equal(jax.tree.map(np.asarray, alone.carry), jax.tree.map(lambda x: np.asarray(x)[i:i + 1], together.carry))
@@ -239,22 +313,15 @@ def _interrupted_and_resumed(c: Config, keys, path):
     return whole, resumed
 
 
-@pytest.mark.parametrize("algorithm, replay_kind", LEARNERS)
-def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, replay_kind, tmp_path):
-    c = TINY.replace(algorithm=algorithm, replay=replay_kind)
-    whole, resumed = _interrupted_and_resumed(c, jax.random.split(jax.random.PRNGKey(4), 2), tmp_path / "ckpt.npz")
-    chex.assert_trees_all_equal(resumed.log, whole.log)
-    chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.agent), jax.tree.map(np.asarray, whole.carry.agent))
-    chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry.replay), jax.tree.map(np.asarray, whole.carry.replay))
-
-
-def test_a_run_set_padded_over_the_devices_resumes(tmp_path):
+@pytest.mark.parametrize("algorithm, setting", LEARNERS)
+def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, setting, tmp_path):
     """3 runs on 2 devices (padded to 4): the checkpoint holds the 3 runs, and resuming lays
-    them out again (the stacked runner compared them against its padded state and refused)."""
-    whole, resumed = _interrupted_and_resumed(TINY, jax.random.split(jax.random.PRNGKey(4), 3), tmp_path / "ckpt.npz")
-    assert resumed.carry.step.shape == (3,)
+    them out again and ends with every number of the uninterrupted set."""
+    c = SETTINGS[setting].for_algorithm(algorithm)
+    whole, resumed = _interrupted_and_resumed(c, _keys(), tmp_path / "ckpt.npz")
+    assert resumed.carry.step.shape == (RUNS,)
     chex.assert_trees_all_equal(resumed.log, whole.log)
-    chex.assert_trees_all_equal(resumed.carry, whole.carry)
+    chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry), jax.tree.map(np.asarray, whole.carry))
 
 
 @pytest.mark.parametrize("seconds, saves", [(0.0, [100, 200, 300]), (1e9, [300])])

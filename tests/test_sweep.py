@@ -51,13 +51,18 @@ def test_algorithms_are_compiled_groups_and_their_own_traced_fields_are_checked(
     with pytest.raises(ValueError, match="target_noise=0.1: read with algorithm=td3 only, not with algorithm=ddpg"):
         expand(parse_grid(["algorithm=ddpg,td3", "target_noise=0.1,0.3"], BASE), BASE)
     # a field the runs do not read is refused even at its default value: two groups would be the same runs
-    for items, why in ((["policy_delay=2"], "algorithm=td3 only, not with algorithm=ddpg"),
+    for items, why in ((["policy_delay=none"], "algorithm=td3/crossq only, not with algorithm=ddpg"),
+                       (["algorithm=sac", "ou_sigma=0.3"], "algorithm=ddpg/ddpg-independent/maddpg/td3 only, not with algorithm=sac"),
+                       (["algorithm=crossq", "tau=0.02"], "algorithm=ddpg/ddpg-independent/maddpg/td3/sac/masac only, not with algorithm=crossq"),
                        (["per_alpha=0.6"], "replay=prioritized only, not with replay=uniform"),
                        (["noise=gaussian", "ou_theta=0.15"], "noise=ou only, not with noise=gaussian")):
         with pytest.raises(ValueError, match=f"--grid sets {items[-1].partition('=')[0]}, which is read with {why}"):
             expand(parse_grid(items, BASE), BASE)
     with pytest.raises(ValueError, match="unknown algorithm"):
         parse_grid(["algorithm=ppo"], BASE)
+    # an int field that may be None reads "none" as None, anything else as the int
+    grid = parse_grid(["algorithm=td3", "policy_delay=none,3", "max_episode_steps=500"], BASE)
+    assert grid["policy_delay"] == [None, 3] and grid["max_episode_steps"] == [500]
 
 
 def test_a_grid_key_given_twice_on_the_command_line_is_refused_but_overrides_a_presets(tmp_path):

@@ -185,7 +185,8 @@ def test_the_tau_schedule_applies_its_early_tau_only_below_its_average():
      ({"replay": "rank"}, "replay"), ({"solve_metric": "min"}, "solve_metric"), ({"per_eps": 0.0}, "per_eps"),
      ({"per_beta": 1.5}, "per_beta"), ({"tau_early": 2.0}, "tau_early"),
      ({"lr_actor": 1e300}, "lr_actor"), ({"replay": "prioritized", "per_eps": 1e-50}, "per_eps"),  # float32: inf, 0
-     ({"policy_delay": 7}, "policy_delay"), ({"per_alpha": 0.3}, "per_alpha"), ({"target_noise": 0.1}, "target_noise"),
+     ({"policy_delay": 7}, "policy_delay"), ({"algorithm": "sac", "alpha_init": 0.0}, "alpha_init"),
+     ({"algorithm": "td3", "policy_delay": 0}, "policy_delay"), ({"per_alpha": 0.3}, "per_alpha"), ({"target_noise": 0.1}, "target_noise"),
      ({"env": "jaxmarl/MPE_simple_spread_v3", "ball_velocity_bug": False}, "ball_velocity_bug")],  # not read by this run
 )
 def test_bad_config_values_name_the_field(change, field):
@@ -193,8 +194,16 @@ def test_bad_config_values_name_the_field(change, field):
         Config(**change)
 
 
+def test_a_config_for_another_algorithm_resets_only_what_that_algorithm_does_not_read():
+    base = Config(norm="none", ou_sigma=0.2, tau=0.01, lr_critic=3e-4, policy_delay=4, algorithm="td3")
+    assert base.for_algorithm("ddpg") == Config(norm="none", ou_sigma=0.2, tau=0.01, lr_critic=3e-4)
+    assert base.for_algorithm("sac") == Config(algorithm="sac", norm="none", tau=0.01, lr_critic=3e-4)
+    assert base.for_algorithm("crossq") == Config(algorithm="crossq", lr_critic=3e-4, policy_delay=4)
+
+
 @pytest.mark.parametrize("argv, message", [
-    (["--policy-delay", "2"], "--policy-delay sets policy_delay, which is read with algorithm=td3 only, not with algorithm=ddpg"),
+    (["--policy-delay", "None"], "--policy-delay sets policy_delay, which is read with algorithm=td3/crossq only, not with algorithm=ddpg"),
+    (["--algorithm", "crossq", "--norm", "batch"], "--norm sets norm, which is read with algorithm=.* only, not with algorithm=crossq"),
     (["--per-alpha=0.6"], "--per-alpha sets per_alpha, which is read with replay=prioritized only"),
     (["--env", "jaxmarl/MPE_simple_spread_v3", "--ball-velocity-bug"], "--ball-velocity-bug sets ball_velocity_bug, which is read with env=tennis only"),
 ])

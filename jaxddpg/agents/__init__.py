@@ -2,7 +2,7 @@
 
 ``AGENTS[name](config, spec) -> Agent``; ``Config.algorithm`` picks one.
 """
-from jaxddpg.agents import ddpg, independent, maddpg, td3
+from jaxddpg.agents import crossq, ddpg, independent, maddpg, masac, sac, td3
 from jaxddpg.agents.base import Agent, Spec
 
 AGENTS = {
@@ -10,6 +10,13 @@ AGENTS = {
     "ddpg-independent": independent.make,
     "maddpg": maddpg.make,
     "td3": td3.make,
+    "sac": sac.make,
+    "masac": masac.make,
+    "crossq": crossq.make,
 }
+SAMPLING = ("sac", "masac", "crossq")
+"""The algorithms that explore by sampling their own policy: they read no noise settings."""
+TARGETLESS = ("crossq",)
+"""The algorithms without target networks: they read no tau."""
 
-__all__ = ["AGENTS", "Agent", "Spec"]
+__all__ = ["AGENTS", "SAMPLING", "TARGETLESS", "Agent", "Spec"]

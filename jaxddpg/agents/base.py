@@ -54,25 +54,34 @@ class Agent(NamedTuple):
 
 @struct.dataclass
 class AgentState:
-    """learner: the algorithm's networks and optimiser states; exploration: its noise."""
+    """learner: the algorithm's networks and optimiser states; exploration: its noise (None
+    where it acts by sampling its policy)."""
 
     learner: Any
-    exploration: noise.Exploration
+    exploration: noise.Exploration | None
 
 
-def make_agent(spec: Spec, noise_kind: str, init_learner, update, policy, actor_of, export, unit: str) -> Agent:
+def make_agent(spec: Spec, init_learner, update, policy, actor_of, export, unit: str, noise_kind: str | None = None,
+               sample=None) -> Agent:
     """Assembles an Agent from a learner (init_learner(key), update(learner, batch, weight, key, hyper),
-    actor_of(learner) -> actor variables, export) and a policy: acting is the policy plus
-    exploration noise, the same for every algorithm."""
+    actor_of(learner) -> actor variables, export) and a deterministic policy. Acting explores
+    one of two ways: the policy's action plus exploration noise of ``noise_kind`` (the DDPG
+    family), or ``sample(actor variables, obs, key) -> action``, a draw from a stochastic
+    policy (SAC), with no noise state."""
+    if (noise_kind is None) == (sample is None):
+        raise ValueError("make_agent: give exactly one of noise_kind and sample")
 
     def init(key):
-        return AgentState(init_learner(key), noise.init(spec.num_envs, spec.num_agents, spec.action_size))
+        e = None if sample else noise.init(spec.num_envs, spec.num_agents, spec.action_size)
+        return AgentState(init_learner(key), e)
 
     def act(state, obs, first, key, hyper, explore: bool):
-        action = policy(actor_of(state.learner), obs)
+        actor = actor_of(state.learner)
         if not explore:
-            return action, state
-        action, e = noise.explore(state.exploration, action, first, key, hyper, noise_kind)
+            return policy(actor, obs), state
+        if sample:
+            return sample(actor, obs, key), state
+        action, e = noise.explore(state.exploration, policy(actor, obs), first, key, hyper, noise_kind)
         return action, state.replace(exploration=e)
 
     def learn(state, batch, weight, key, hyper):
@@ -98,12 +107,14 @@ def td_target(reward, terminated, next_q, gamma):
 
 
 def soft_update(target, online, tau):
-    """target <- tau * online + (1 - tau) * target, leaf by leaf."""
-    return optax.incremental_update(online, target, tau)
+    """target <- tau * online + (1 - tau) * target, leaf by leaf; a count (batch renorm's
+    calls) is the online one's."""
+    move = lambda t, o: tau * o + (1.0 - tau) * t if jnp.issubdtype(t.dtype, jnp.floating) else o
+    return jax.tree.map(move, target, online)
 
 
-def adam_step(params, opt_state, grads, lr):
-    updates, opt_state = optax.scale_by_adam().update(grads, opt_state, params)
+def adam_step(params, opt_state, grads, lr, b1: float = 0.9):
+    updates, opt_state = optax.scale_by_adam(b1=b1).update(grads, opt_state, params)
     return optax.apply_updates(params, jax.tree.map(lambda u: -lr * u, updates)), opt_state
 
 
@@ -115,7 +126,7 @@ def clip_and_decay(grads, params, hyper):
     return jax.tree.map(lambda g, p: g * shrink + hyper.weight_decay * p, grads, params), norm
 
 
-def _flag_nonfinite(loss, grad_norm):
+def flag_nonfinite(loss, grad_norm):
     """The loss, or NaN where the gradient is not finite: the loop checks only the metrics
     for divergence (cheaper than every parameter), and finite parameters and gradients
     give finite Adam and soft updates."""
@@ -136,11 +147,12 @@ def regress_critic(critic, variables: dict, opt_state, inputs: tuple, y, hyper, 
     (value, (q, new_vars)), grads = jax.value_and_grad(loss, has_aux=True)(variables["params"])
     grads, norm = clip_and_decay(grads, new_vars["params"], hyper)
     params, opt_state = adam_step(new_vars["params"], opt_state, grads, hyper.lr_critic)
-    return {**new_vars, "params": params}, opt_state, _flag_nonfinite(value, norm), q
+    return {**new_vars, "params": params}, opt_state, flag_nonfinite(value, norm), q
 
 
-def ascend_actor(actor, variables: dict, opt_state, obs, q_of_action, hyper):
-    """One Adam step of an actor up ``q_of_action(actions)`` averaged over the batch.
+def ascend_actor(actor, variables: dict, opt_state, obs, q_of_action, hyper, b1: float = 0.9):
+    """One Adam step (first-moment decay ``b1``) of an actor up ``q_of_action(actor output)``
+    averaged over the batch.
 
     Returns (variables, opt_state, loss)."""
 
@@ -149,8 +161,8 @@ def ascend_actor(actor, variables: dict, opt_state, obs, q_of_action, hyper):
         return -jnp.mean(q_of_action(a)), new_vars
 
     (value, new_vars), grads = jax.value_and_grad(loss, has_aux=True)(variables["params"])
-    params, opt_state = adam_step(new_vars["params"], opt_state, grads, hyper.lr_actor)
-    return {**new_vars, "params": params}, opt_state, _flag_nonfinite(value, optax.tree.norm(grads))
+    params, opt_state = adam_step(new_vars["params"], opt_state, grads, hyper.lr_actor, b1)
+    return {**new_vars, "params": params}, opt_state, flag_nonfinite(value, optax.tree.norm(grads))
 
 
 def q_stats(critic_loss, actor_loss, q) -> dict:
@@ -167,12 +179,13 @@ def each(fn, *stacked):
     return jax.lax.map(lambda args: fn(*args), stacked)
 
 
-def per_agent_policy(actor):
-    """The policy of stacked per-agent actors: actor variables with a leading agents axis,
-    obs (..., N, O) -> action (..., N, A), agent i acting with actor i."""
+def per_agent_policy(policy):
+    """The policy of stacked per-agent actors. ``policy(one actor's variables, obs (..., O),
+    *args) -> action (..., A)`` becomes ``(actor variables with a leading agents axis, obs
+    (..., N, O), *args with a leading agents axis) -> action (..., N, A)``, agent i acting
+    with actor i (and args[...][i], such as its own key)."""
 
-    def policy(actor_vars, obs):
-        actions = each(lambda v, o: apply(actor, v, o)[0], actor_vars, jnp.moveaxis(obs, -2, 0))
-        return jnp.moveaxis(actions, 0, -2)
+    def stacked(actor_vars, obs, *args):
+        return jnp.moveaxis(each(policy, actor_vars, jnp.moveaxis(obs, -2, 0), *args), 0, -2)
 
-    return policy
+    return stacked

@@ -73,11 +73,12 @@ def update(learner: Learner, batch: replay.Transitions, hyper, c: Config, action
 def make(c: Config, spec: Spec) -> Agent:
     actor = networks(c, spec.action_size)[0]
     return make_agent(
-        spec, c.noise,
+        spec,
         init_learner=lambda key: init_learner(key, c, spec.obs_size, spec.action_size),
         update=lambda learner, batch, weight, key, hyper: update(learner, batch, hyper, c, spec.action_size, weight),
         policy=lambda actor_vars, obs: apply(actor, actor_vars, obs)[0],
         actor_of=lambda learner: learner.actor,
         export=lambda learner: {"actor": learner.actor, "critic": learner.critic},
         unit="agent",
+        noise_kind=c.noise,
     )

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from jaxddpg import replay
 from jaxddpg.agents import ddpg
-from jaxddpg.agents.base import Agent, Spec, each, make_agent, per_agent_policy
+from jaxddpg.agents.base import Agent, Spec, apply, each, make_agent, per_agent_policy
 
 if TYPE_CHECKING:  # the config imports the agents' registry, not the other way round
     from jaxddpg.config import Config
@@ -38,5 +38,6 @@ def make(c: Config, spec: Spec) -> Agent:
         learner, metrics, td_error = each(one, learner, *columns)
         return learner, metrics, jnp.max(jnp.abs(td_error), axis=0)
 
-    return make_agent(spec, c.noise, init_learner, update, policy=per_agent_policy(actor), actor_of=lambda l: l.actor,
-                      export=lambda l: {"actor": l.actor, "critic": l.critic}, unit="row")
+    return make_agent(spec, init_learner, update, policy=per_agent_policy(lambda v, obs: apply(actor, v, obs)[0]),
+                      actor_of=lambda l: l.actor, export=lambda l: {"actor": l.actor, "critic": l.critic}, unit="row",
+                      noise_kind=c.noise)

@@ -25,7 +25,7 @@ if TYPE_CHECKING:  # the config imports the agents' registry, not the other way 
 def make(c: Config, spec: Spec) -> Agent:
     n, obs_size, action_size = spec.num_agents, spec.obs_size, spec.action_size
     actor, critic = ddpg.networks(c, action_size)
-    policy = per_agent_policy(actor)
+    policy = per_agent_policy(lambda v, obs: apply(actor, v, obs)[0])
 
     def init_learner(key):
         one = lambda k: ddpg.init_learner(k, c, obs_size, action_size, critic_inputs=(n * obs_size, n * action_size))
@@ -55,5 +55,5 @@ def make(c: Config, spec: Spec) -> Agent:
         learner, metrics, td_error = each(one, jnp.arange(n), learner)
         return learner, metrics, jnp.max(jnp.abs(td_error), axis=0)
 
-    return make_agent(spec, c.noise, init_learner, update, policy=policy, actor_of=lambda l: l.actor,
-                      export=lambda l: {"actor": l.actor, "critic": l.critic}, unit="row")
+    return make_agent(spec, init_learner, update, policy=policy, actor_of=lambda l: l.actor,
+                      export=lambda l: {"actor": l.actor, "critic": l.critic}, unit="row", noise_kind=c.noise)

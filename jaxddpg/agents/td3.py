@@ -30,8 +30,12 @@ class Learner:
     updates: jax.Array
 
 
+POLICY_DELAY = 2  # Fujimoto et al. 2018
+
+
 def make(c: Config, spec: Spec) -> Agent:
     actor, critic = ddpg.networks(c, spec.action_size)
+    delay = c.policy_delay or POLICY_DELAY
 
     def init_learner(key):
         k_one, k_twins = jax.random.split(key)
@@ -61,13 +65,13 @@ def make(c: Config, spec: Spec) -> Agent:
         def hold(_):
             return l.actor, l.actor_opt, l.actor_target, l.critic_target, jnp.float32(0.0)
 
-        delayed = learner.updates % c.policy_delay == c.policy_delay - 1  # after the d-th critic update
+        delayed = learner.updates % delay == delay - 1  # after the d-th critic update
         a_vars, actor_opt, actor_target, critic_target, a_loss = jax.lax.cond(delayed, actor_and_targets, hold, None)
         nets = ddpg.Learner(actor=a_vars, critic=c_vars, actor_target=actor_target, critic_target=critic_target,
                             actor_opt=actor_opt, critic_opt=critic_opt)
         td_error = jnp.max(jnp.abs(q - y), axis=0)
         return Learner(nets=nets, updates=learner.updates + 1), q_stats(jnp.mean(c_loss), a_loss, q[0]), td_error
 
-    return make_agent(spec, c.noise, init_learner, update, policy=lambda v, obs: apply(actor, v, obs)[0],
+    return make_agent(spec, init_learner, update, policy=lambda v, obs: apply(actor, v, obs)[0],
                       actor_of=lambda l: l.nets.actor, export=lambda l: {"actor": l.nets.actor, "critic": l.nets.critic},
-                      unit="agent")
+                      unit="agent", noise_kind=c.noise)

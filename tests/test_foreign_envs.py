@@ -1,18 +1,21 @@
-"""The second env: JaxMARL's MPE simple_spread through the multi-agent Env contract, its
-registry entry and its own options, and every algorithm training on it end to end in the
-unchanged loop."""
+"""Other projects' envs through the multi-agent Env contract (JaxMARL's MPE simple_spread,
+gymnax's Pendulum-v1 as one agent) and the registry's own options per env. Every algorithm
+trains on MPE in tests/test_prioritized.py and tests/test_agents.py; here each one's
+training step is traced on every env's shapes."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from envs import make_vec_env
+from envs.gymnax import Gymnax
 from envs.mpe import SimpleSpread
 from envs import registry
 from envs.registry import ENVS
 from jaxddpg.agents import AGENTS
 from jaxddpg.config import Config
-from jaxddpg.loop import make_train, spec_of
+from jaxddpg.loop import make_train
+from shared import TINY
 
 
 def test_each_env_takes_its_own_options_and_an_old_name_names_its_new_one():
@@ -57,12 +60,36 @@ def test_actions_move_the_agents_the_way_jaxmarl_decodes_them():
     assert np.all(vx > 0) and np.allclose(np.asarray(moved.obs[:, 1]), 0.0, atol=1e-6)
 
 
+def test_pendulum_is_one_agent_whose_action_spans_the_torque_and_which_truncates():
+    env = Gymnax("Pendulum-v1")
+    assert (env.num_agents, env.observation_size, env.action_size, env.max_steps) == (1, 3, 1, 200)
+    assert ENVS["gymnax/Pendulum-v1"].num_agents == 1 and ENVS["gymnax/Pendulum-v1"].task.marks == (-200.0,)
+    s = env.reset(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    for a, torque in ((1.0, 2.0), (-1.0, -2.0), (0.0, 0.0)):  # [-1, 1] onto the Box [-2, 2]
+        theta_dot = float(s.pipeline_state.env_state.theta_dot)
+        moved = step(s, jnp.full((1, 1), a))
+        # Gymnasium's Pendulum: theta_dot += (3 g / (2 l) sin(theta) + 3 / (m l^2) u) dt, then clipped to 8
+        th = float(s.pipeline_state.env_state.theta)
+        want = np.clip(theta_dot + (3 * 10.0 / 2 * np.sin(th) + 3.0 * torque) * 0.05, -8, 8)
+        assert float(moved.pipeline_state.env_state.theta_dot) == pytest.approx(want, rel=1e-5, abs=1e-6)
+    for _ in range(199):
+        s = step(s, jnp.zeros((1, 1)))
+        assert not s.done
+    s = step(s, jnp.zeros((1, 1)))  # step 200: the time limit, a truncation
+    assert float(s.done) == float(s.info["truncation"]) == 1 and float(s.info["terminated"]) == 0
+    assert s.obs.shape == (1, 3) and s.reward.shape == (1,)
+    with pytest.raises(ValueError, match=r"shape \(1, 1\)"):
+        env.step(s, jnp.zeros((2, 1)))
+
+
+@pytest.mark.parametrize("env_name", [name for name in ENVS if name != "tennis"])
 @pytest.mark.parametrize("algorithm", list(AGENTS))
-def test_every_algorithm_trains_on_mpe(algorithm):
-    c = Config(algorithm=algorithm, env="jaxmarl/MPE_simple_spread_v3", total_steps=200, learning_starts=50, num_envs=2, buffer_size=3000,
-               batch_size=32, hidden=(16, 16), norm="none", chunk_steps=200)
-    carry, log = jax.jit(make_train(c))(jax.random.PRNGKey(0))
-    assert int(carry.episodes) == 2 * (200 // 25) and int(carry.replay.size) == 400
-    assert bool(log.updated[-1]) and np.all(np.isfinite(np.asarray(log.metrics["critic_loss"])))
-    assert np.all(np.asarray(log.score)[np.asarray(log.done)] < 0)
-    assert AGENTS[algorithm](c, spec_of(SimpleSpread(), 2)).export(carry.agent)["actor"]
+def test_every_algorithms_training_traces_on_every_envs_shapes(algorithm, env_name):
+    """The whole training program, traced (not compiled) for each algorithm on each env: one
+    agent or three, other observation and action sizes than Tennis's."""
+    c = TINY.for_algorithm(algorithm).replace(env=env_name)
+    spec = registry.make(env_name)
+    carry, log = jax.eval_shape(make_train(c), jax.random.PRNGKey(0))
+    assert carry.replay.data.obs.shape[1:] == (spec.num_agents, spec.observation_size)
+    assert log.score.shape == (c.total_steps, c.num_envs) and log.metrics["critic_loss"].shape[0] == c.total_steps
