@@ -6,8 +6,8 @@ The critics regress to r + gamma * (min_k Q'_k(s', a') - alpha * log pi(a'|s')),
 from the current policy; the actor minimises alpha * log pi(a|s) - min_k Q_k(s, a) through
 the reparameterised draw; the temperature alpha, from ``alpha_init``, follows its gradient
 towards the target entropy -|A| (|A| the action dimensions of one agent). Acting draws from
-the policy: there is no exploration noise. As in SB3, one update of each per step, the
-temperature with the critic's learning rate. With prioritised replay a sample's error is
+the policy: there is no exploration noise. One step of each per update, the temperature's
+at the critic's learning rate (as CleanRL's). With prioritised replay a sample's error is
 the larger of the twin critics' |Q_k - y|, as in ``td3``.
 
 The learner's functions are also the per-agent learner of ``masac``.
