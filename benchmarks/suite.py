@@ -105,7 +105,7 @@ def main() -> None:
         for budget in [cell.config.total_steps] + ([cell.config.total_steps * args.long] if args.long else []):
             results[f"{name}@{budget}"] = {"cell": name, **measure(cell, args.seeds, budget)}
             print(row(name, cell, results[f"{name}@{budget}"]), flush=True)
-    write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})
+            write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})  # after each cell: a stopped run keeps them
     rows = [row(m["cell"], CELLS[m["cell"]], m) for m in results.values() if m["cell"] in CELLS]
     print(table(["env", "algorithm", "env steps", "seeds", "final greedy return, IQM [95%]", "seeds reaching the threshold",
                  "KM median env steps to it", "KM median s to it", "published", "source"], rows))
