@@ -21,7 +21,7 @@ from flax import struct
 
 from jaxddpg import replay
 from jaxddpg.agents import sac
-from jaxddpg.agents.base import (Agent, Spec, adam_step, apply, ascend_actor, clip_and_decay, each, flag_nonfinite, make_agent,
+from jaxddpg.agents.base import (Agent, Spec, adam_step, apply, clip_and_decay, each, flag_nonfinite, make_agent,
                                  q_stats, td_target)
 from jaxddpg.networks import Critic, GaussianActor
 
@@ -94,16 +94,8 @@ def make(c: Config, spec: Spec) -> Agent:
                                                        weight)
 
         def actor_and_temperature(_):
-            eps = jax.random.normal(k_actor, (batch.obs.shape[0], a_size))
-
-            def soft_q(out):
-                a, log_prob = sac.squash(out, eps)
-                return each(lambda v: apply(critic, v, batch.obs, a)[0], c_vars).min(0) - alpha * log_prob
-
-            a_vars, actor_opt, a_loss = ascend_actor(actor, l.actor, l.actor_opt, batch.obs, soft_q, hyper, ADAM_B1)
-            log_prob = sac.squash(apply(actor, l.actor, batch.obs)[0], eps)[1]
-            log_alpha, alpha_opt, _ = sac.temperature_step(l.log_alpha, l.alpha_opt, log_prob, a_size, hyper)
-            return a_vars, actor_opt, log_alpha, alpha_opt, a_loss
+            return sac.improve_policy(actor, critic, l, c_vars, k_actor, alpha, hyper, obs=batch.obs, actor_obs=batch.obs,
+                                      with_action=lambda a: a, action_size=a_size, b1=ADAM_B1)[:5]
 
         def hold(_):
             return l.actor, l.actor_opt, l.log_alpha, l.alpha_opt, jnp.float32(0.0)

@@ -84,6 +84,26 @@ def temperature_step(log_alpha, opt_state, log_prob, action_size: int, hyper):
     return log_alpha, opt_state, grad
 
 
+def improve_policy(actor, critic, l, critics: dict, key, alpha, hyper, *, obs, actor_obs, with_action, action_size: int,
+                   b1: float = 0.9):
+    """One Adam step of the actor down alpha log pi(a|s) - min_k Q_k(s, a) through the
+    reparameterised draw (``critics``: the twins' variables, read on their running
+    statistics), then the temperature's step on that draw's log-probability. ``l``: a learner
+    with actor, actor_opt, log_alpha and alpha_opt; obs, actor_obs, with_action as for
+    ``update``. Returns (actor variables, actor_opt, log_alpha, alpha_opt, actor loss, the
+    temperature's gradient)."""
+    eps = jax.random.normal(key, (actor_obs.shape[0], action_size))
+
+    def soft_q(out):  # min_k Q_k(s, a) - alpha log pi(a|s), a the reparameterised draw
+        a, log_prob = squash(out, eps)
+        return each(lambda v: apply(critic, v, obs, with_action(a))[0], critics).min(0) - alpha * log_prob
+
+    a_vars, actor_opt, a_loss = ascend_actor(actor, l.actor, l.actor_opt, actor_obs, soft_q, hyper, b1)
+    log_prob = squash(apply(actor, l.actor, actor_obs)[0], eps)[1]  # the draw the actor's step was taken on
+    log_alpha, alpha_opt, alpha_grad = temperature_step(l.log_alpha, l.alpha_opt, log_prob, action_size, hyper)
+    return a_vars, actor_opt, log_alpha, alpha_opt, a_loss, alpha_grad
+
+
 def init_learner(key: jax.Array, c: Config, obs_size: int, action_size: int, critic_inputs: tuple[int, int] | None = None) -> Learner:
     """critic_inputs: (obs, action) widths the critics read (default: one agent's)."""
     actor, critic = networks(c, action_size)
@@ -116,15 +136,8 @@ def update(l: Learner, c: Config, action_size: int, hyper, key, *, obs, action, 
     regress = lambda v, opt: regress_critic(critic, v, opt, (obs, action), y, hyper, weight)
     c_vars, critic_opt, c_loss, q = each(regress, l.critic, l.critic_opt)
 
-    eps = jax.random.normal(key, (actor_obs.shape[0], action_size))
-
-    def soft_q(out):  # min_k Q_k(s, a) - alpha log pi(a|s), a the reparameterised draw
-        a, log_prob = squash(out, eps)
-        return each(lambda v: apply(critic, v, obs, with_action(a))[0], c_vars).min(0) - alpha * log_prob
-
-    a_vars, actor_opt, a_loss = ascend_actor(actor, l.actor, l.actor_opt, actor_obs, soft_q, hyper)
-    log_prob = squash(apply(actor, l.actor, actor_obs)[0], eps)[1]  # the draw the actor's step was taken on
-    log_alpha, alpha_opt, alpha_grad = temperature_step(l.log_alpha, l.alpha_opt, log_prob, action_size, hyper)
+    a_vars, actor_opt, log_alpha, alpha_opt, a_loss, alpha_grad = improve_policy(
+        actor, critic, l, c_vars, key, alpha, hyper, obs=obs, actor_obs=actor_obs, with_action=with_action, action_size=action_size)
     new = Learner(actor=a_vars, critic=c_vars, critic_target=soft_update(l.critic_target, c_vars, hyper.tau), log_alpha=log_alpha,
                   actor_opt=actor_opt, critic_opt=critic_opt, alpha_opt=alpha_opt)
     metrics = q_stats(jnp.mean(c_loss), a_loss, q[0]) | {"alpha": jnp.where(jnp.isfinite(alpha_grad), alpha, jnp.nan)}
