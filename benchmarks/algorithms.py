@@ -20,7 +20,6 @@ set_up_process()
 compile_cache.enable()
 
 import jax  # noqa: E402
-import numpy as np  # noqa: E402
 
 from benchmarks.common import count, RESULTS, table, write  # noqa: E402
 from benchmarks.time_to_solve import measure  # noqa: E402

@@ -7,7 +7,9 @@ rests on luck. This runs ``config`` (the test's) on --seeds seeds per algorithm,
 seed with ``learned`` (the test's rule) and writes the pass count per algorithm with its
 95% Clopper-Pearson interval, and the chance that the test's k-of-n rule fails at the rate
 seen and at the interval's low end. Run it under ``XLA_FLAGS=--xla_cpu_max_isa=AVX`` (or AVX2, ...) too: each
-ISA is another set of trajectories. Writes benchmarks/results/learning_floor[-<isa>].json.
+ISA is another set of trajectories. The rule is checked every CHECK_EVERY env steps, and a
+seed counts once a check finds it learned, as in the test. Writes
+benchmarks/results/learning_floor[-<isa>].json.
 
     python -m benchmarks.learning_floor [--seeds 32] [--algorithms ddpg td3 ...] [--set alpha_init=1 ...]
 """
@@ -33,12 +35,16 @@ RANDOM_AVERAGE, RANDOM_LENGTH = 0.0156, 18
 """The random policy's average episode score and length on Tennis (tests/test_env.py)."""
 
 
+CHECK_EVERY = 1_000
+"""Env steps between the checks of the test's rule: a seed has learned once a check finds it so."""
+
+
 def config(algorithm: str, steps: int | None = None, **changes) -> Config:
     """The test's config of ``algorithm``: its defaults at ``STEPS`` (or ``steps``), batch 256
     (and ``changes``, for a measurement off the test's config)."""
     steps = steps or STEPS[algorithm]
-    return Config(algorithm=algorithm, total_steps=steps, batch_size=256, buffer_size=2 * steps, chunk_steps=steps, eval_episodes=0,
-                  **changes)
+    return Config(algorithm=algorithm, total_steps=steps, batch_size=256, buffer_size=2 * steps, chunk_steps=CHECK_EVERY,
+                  eval_episodes=0, **changes)
 
 
 def learned(scores: np.ndarray, lengths: np.ndarray) -> bool:
@@ -47,15 +53,27 @@ def learned(scores: np.ndarray, lengths: np.ndarray) -> bool:
     return bool(len(scores) >= 100 and scores[-100:].mean() > 0.05 and lengths[-100:].mean() > 22)
 
 
-def seeds_learned(algorithm: str, seeds: int, first: int = 0, steps: int | None = None, **changes) -> list[bool]:
-    """Whether each of ``seeds`` runs of ``algorithm``'s test config (seeds first, first+1, ...) learned."""
+def seeds_learned(algorithm: str, seeds: int, first: int = 0, steps: int | None = None, **changes) -> list[int | None]:
+    """For each of ``seeds`` runs of ``algorithm``'s test config (seeds first, first+1, ...),
+    the env steps at the first check that found it learned (None: none did). The set stops
+    once every run has learned: a check sees only the past, so stopping changes no verdict."""
     import jax
 
     from jaxddpg.runner import run
 
-    r = run(config(algorithm, steps, **changes), np.stack([jax.random.PRNGKey(s) for s in range(first, first + seeds)]),
-            progress=False, stop_when_solved=False)
-    return [learned(*episodes(r.log.done[i], r.log.score[i], r.log.length[i])) for i in range(seeds)]
+    logs, when = [], [None] * seeds
+
+    def check(chunk) -> bool:
+        logs.append((chunk.log.done, chunk.log.score, chunk.log.length))
+        done, score, length = (np.concatenate(parts, axis=1) for parts in zip(*logs))
+        for i in range(seeds):
+            if when[i] is None and learned(*episodes(done[i], score[i], length[i])):
+                when[i] = chunk.steps_done
+        return all(w is not None for w in when)
+
+    run(config(algorithm, steps, **changes), np.stack([jax.random.PRNGKey(s) for s in range(first, first + seeds)]),
+        progress=False, stop_when_solved=False, on_chunk=check)
+    return when
 
 
 def clopper_pearson(k: int, n: int) -> tuple[float, float]:
@@ -96,13 +114,17 @@ def main() -> None:
     isa = re.search(r"--xla_cpu_max_isa=(\w+)", os.environ.get("XLA_FLAGS", ""))
     results, rows = {}, []
     for name in args.algorithms:
-        passed = seeds_learned(name, args.seeds, args.first_seed, args.total_steps, **changes)
+        when = seeds_learned(name, args.seeds, args.first_seed, args.total_steps, **changes)
+        passed = [w is not None for w in when]
         k = sum(passed)
         low, high = clopper_pearson(k, args.seeds)
         steps = config(name, args.total_steps).total_steps
-        results[name] = {"total_steps": steps, "learned": passed, "count": k, "interval": [low, high],
+        results[name] = {"total_steps": steps, "check_every": CHECK_EVERY, "learned": passed, "learned_at": when, "count": k,
+                         "interval": [low, high],
                          "rule_fails_at_low": rule_fails(low), "rule_fails_at_rate": rule_fails(k / args.seeds)}
-        rows.append([name, f"{steps:,}", f"{k}/{args.seeds}", f"[{low:.2f}, {high:.2f}]", f"{rule_fails(k / args.seeds):.4f}",
+        at = [w for w in when if w is not None]
+        rows.append([name, f"{steps:,}", f"{k}/{args.seeds}", f"{np.median(at):,.0f}" if at else "-", f"[{low:.2f}, {high:.2f}]",
+                     f"{rule_fails(k / args.seeds):.4f}",
                      f"{rule_fails(low):.3f}",
                      ", ".join(str(args.first_seed + i) for i, ok in enumerate(passed) if not ok) or "-"])
         print(rows[-1], flush=True)
@@ -111,7 +133,7 @@ def main() -> None:
     earlier = (read(name) or {}).get("algorithms", {})  # the algorithms this run did not measure are kept
     write(name, {"seeds": args.seeds, "first_seed": args.first_seed, "rule": f"{NEEDED} of {SEEDS}", "set": changes,
                  "max_isa": isa.group(1) if isa else None, "algorithms": earlier | results})
-    print(table(["algorithm", "env steps", "seeds learned", "95% interval", f"P({NEEDED}-of-{SEEDS} fails) at the rate seen",
+    print(table(["algorithm", "env steps", "seeds learned", "median env steps to learn", "95% interval", f"P({NEEDED}-of-{SEEDS} fails) at the rate seen",
                  "at the interval's low end",
                  "seeds that did not"], rows))
 

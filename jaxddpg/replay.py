@@ -111,15 +111,16 @@ def draw(replay: Replay, key: jax.Array, batch_size: int, beta=None) -> tuple[ja
     Uniform: with replacement over the filled units. Prioritised: unit ``j`` with probability
     ``P(j) = p_j ** alpha / sum``, stratified (``sumtree.sample``), weighted by
     ``(filled * P(j)) ** -beta`` divided by the batch's largest weight, so weights only scale
-    updates down (Schaul et al. 2016, Algorithm 1)."""
+    updates down (Schaul et al. 2016, Algorithm 1). That ratio is ``(p_j / min p) ** -beta``
+    over the batch's priorities: computed so, with neither the filled count nor the total, it
+    rounds the same whatever the device layout (the quotient of the two did not)."""
     filled = replay.size * replay.per_row
     if replay.priorities is None:
         return jax.random.randint(key, (batch_size,), 0, jnp.maximum(filled, 1)), None
     tree = replay.priorities.tree
     index = sumtree.sample(tree, key, batch_size)
-    share = sumtree.get(tree, index) / sumtree.total(tree)
-    weight = _power(filled * share, -beta)
-    return index, weight / jnp.max(weight)
+    p = sumtree.get(tree, index)
+    return index, _power(p / jnp.min(p), -beta)
 
 
 def _power(x, exponent):

@@ -324,7 +324,7 @@ def run(
     checkpoint_seconds: float = 0.0,
     resume: bool = False,
     vmap_width: int | None | str = "auto",
-    on_chunk: Callable[[ChunkReport], None] | None = None,
+    on_chunk: Callable[[ChunkReport], bool | None] | None = None,
 ) -> RunResult:
     """Trains ``len(keys)`` independent runs (sharded over devices), chunk by chunk.
 
@@ -341,7 +341,8 @@ def run(
     slot after another (``_Layout``). None vmaps them all (GPUs); 1 runs them one by one,
     which on CPU is as fast and gives every run the same numbers whatever the device layout
     ("auto": 1 on CPU, None elsewhere).
-    on_chunk: called with a ``ChunkReport`` after every chunk (tracking, probes).
+    on_chunk: called with a ``ChunkReport`` after every chunk (tracking, probes); a true
+    return stops the set after that chunk, as a stopping rule of the caller's.
     """
     check_count("checkpoint_every", checkpoint_every)
     check_seconds("checkpoint_seconds", checkpoint_seconds)
@@ -419,7 +420,7 @@ class _StopAfterChunk:
 
 def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solved: bool, progress: bool, saves: _Saves,
                 on_chunk, clock: _Clock) -> _Progress:
-    """Runs chunks until the budget is spent (or every run solved): progress bar, checkpoints,
+    """Runs chunks until the budget is spent (or every run solved, or on_chunk says enough): progress bar, checkpoints,
     and a last checkpoint at the end and when Ctrl-C or SIGTERM stops it after a chunk."""
     runs, length, layout, checkpoint = p.runs, _chunk_length(config), p.layout, saves.path
     bar = tqdm(total=config.total_steps, initial=state.steps_done, unit="step", disable=not progress, dynamic_ncols=True)
@@ -428,9 +429,11 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
     saved_steps = state.steps_done if state.steps_done else None  # what the checkpoint on disk holds
     run_steps = layout.field(state.carry, "step")
     chunk = p.program.chunk(length, p.shapes)
+    enough = False  # what on_chunk last said
     try:
         with _StopAfterChunk() as stop:
-            while state.steps_done < config.total_steps and not (stop_when_solved and np.all(layout.field(state.carry, "solved_episode") >= 0)):
+            while (state.steps_done < config.total_steps and not enough
+                   and not (stop_when_solved and np.all(layout.field(state.carry, "solved_episode") >= 0))):
                 ran = min(length, config.total_steps - state.steps_done)  # a last, shorter chunk skips its tail
                 outs = [chunk(c, h, *lim) for c, h, lim in zip(state.carry, p.hyper, p.limits)]  # dispatched together
                 carry = [o[0] for o in outs]
@@ -457,7 +460,7 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                     saved_at, unsaved, saved_steps = time.perf_counter(), 0, state.steps_done
                 if on_chunk is not None:
                     small = layout.host([c.replace(replay=None) for c in carry])
-                    on_chunk(ChunkReport(state.steps_done, small, log, evaluation, stepped, seconds, layout.host(p.hyper)))
+                    enough = bool(on_chunk(ChunkReport(state.steps_done, small, log, evaluation, stepped, seconds, layout.host(p.hyper))))
                 if stop.requested:
                     if checkpoint is not None and unsaved:
                         _save(p, state, checkpoint, clock)
@@ -489,9 +492,12 @@ class _Program:
         """key: everything the programs depend on besides the sources (``compile_cache.traced``)."""
         chunks = make_chunks(config)
         self._chunks, self._compiled, self._key = chunks, {}, key
-        self._per_device = lambda fn: jax.shard_map(_over_slot(fn, width), mesh=sharding.mesh, in_specs=sharding.spec,
-                                                    out_specs=sharding.spec, check_vma=False)
-        self._init, self._initial = self._per_device(chunks.init), {}
+        on_devices = lambda fn: jax.shard_map(fn, mesh=sharding.mesh, in_specs=sharding.spec, out_specs=sharding.spec, check_vma=False)
+        self._per_device = lambda fn: on_devices(_over_slot(fn, width))
+        # init is vmapped at any width: its draws are elementwise, so each run gets the numbers
+        # it gets alone, and XLA:CPU compiles it faster than a lone init whose every output
+        # gains the runs axis after
+        self._init, self._initial = on_devices(jax.vmap(chunks.init)), {}
 
     @classmethod
     def get(cls, config: Config, sharding, width: int) -> "_Program":

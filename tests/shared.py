@@ -1,6 +1,7 @@
 """What the test modules share: the tiny config, and with it its compiled programs (within a
 process, and across the workers and the subprocesses some tests start, through the session's
 persistent cache: tests/conftest.py), and a command line's refusal called in-process."""
+import jax
 import pytest
 
 from jaxddpg.config import Config
@@ -10,10 +11,16 @@ TINY = Config(total_steps=300, learning_starts=100, buffer_size=2048, batch_size
 """A test that needs another static field changes only that one."""
 PRIORITIZED = TINY.replace(env="jaxmarl/MPE_simple_spread_v3", replay="prioritized")
 """TINY on MPE simple_spread (3 agents, 18 observations, 5 actions: none of Tennis's shapes)
-with prioritised replay: where each algorithm's prioritised-replay guarantees are checked."""
-SETTINGS = {"tennis-uniform": TINY, "mpe-prioritized": PRIORITIZED}
+with prioritised replay: where each algorithm's guarantees are checked."""
 RUNS = 3
 """Runs per run set in the guarantees' tests: 3 over the suite's 2 devices, padded to 4."""
+
+
+def keys() -> jax.Array:
+    """The guarantees' RUNS keys."""
+    return jax.random.split(jax.random.PRNGKey(4), RUNS)
+
+
 GRID = ("buffer_size=2048", "batch_size=64", "learning_starts=100", "chunk_steps=100", "norm=none", "hidden=16x16", "eval_episodes=0")
 """TINY as sweep --grid items (with --total-steps 300)."""
 

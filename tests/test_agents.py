@@ -1,6 +1,6 @@
 """The algorithms as plug-ins: each one's shapes and update rules, a toy agent in the unchanged
-loop, and the guarantees (determinism, chunks = one scan, resume, sharded = alone) for every
-algorithm."""
+loop, checkpoints and signals, and each algorithm's learning test (the guarantees every
+algorithm keeps: tests/test_guarantees.py)."""
 import os
 import signal
 
@@ -15,16 +15,12 @@ from jaxddpg import replay
 from jaxddpg.agents import AGENTS, SAMPLING, Agent, Spec
 from jaxddpg.agents.base import apply
 from jaxddpg.agents.ddpg import networks
-from jaxddpg.config import Config
 from jaxddpg.loop import make_train
-from jaxddpg.devices import runs_sharding
 from jaxddpg import runner
 from jaxddpg.runner import _Program, run
-from shared import RUNS, SETTINGS, TINY
+from shared import TINY
 
 ALGORITHMS = list(AGENTS)
-# the guarantees hold for every algorithm, with uniform replay on Tennis and prioritised replay on MPE
-LEARNERS = [(a, setting) for a in ALGORITHMS for setting in SETTINGS]
 SPEC = Spec(num_agents=2, obs_size=24, action_size=2, num_envs=3)
 
 
@@ -64,9 +60,10 @@ def test_shapes_of_acting_and_updating(algorithm):
         assert after.exploration is None and _changed(action, other)
     else:
         assert int(after.exploration.step) == 1 and after.exploration.noise.shape == (3, 2, 2)
-    new, metrics, td_error = jax.jit(agent.update)(state, _batch(agent, jax.random.PRNGKey(3)), None, jax.random.PRNGKey(4), c.hyper())
-    assert td_error.shape == (64,) and bool(jnp.all(jnp.isfinite(td_error)))
-    chex.assert_trees_all_equal_shapes(new, state)
+    # shapes only: each update's numbers are the subject of the tests below and of tests/test_guarantees.py
+    new, metrics, td_error = jax.eval_shape(agent.update, state, _batch(agent, jax.random.PRNGKey(3)), None, jax.random.PRNGKey(4), c.hyper())
+    assert td_error.shape == (64,)
+    chex.assert_trees_all_equal_shapes_and_dtypes(new, state)
     for name in ("critic_loss", "actor_loss", "q_mean"):
         assert metrics[name].shape == ((2,) if agent.unit == "row" else ())  # the row learners have one learner per agent
 
@@ -263,65 +260,16 @@ def test_a_plug_in_agent_of_the_wrong_shapes_is_named_at_trace_time():
         jax.eval_shape(make_train(TINY.replace(num_envs=2), agent=wrong_td), jax.random.PRNGKey(0))
 
 
-def _keys():
-    return jax.random.split(jax.random.PRNGKey(4), RUNS)
-
-
-@pytest.mark.parametrize("algorithm, setting", LEARNERS)
-def test_same_seed_same_numbers(algorithm, setting):
-    c = SETTINGS[setting].for_algorithm(algorithm)
-    a = run(c, _keys(), progress=False, stop_when_solved=False)  # 3 chunks of 100 steps
-    b = run(c, _keys(), progress=False, stop_when_solved=False)
-    chex.assert_trees_all_equal(a.log, b.log)
-    chex.assert_trees_all_equal(jax.tree.map(np.asarray, a.carry), jax.tree.map(np.asarray, b.carry))
-    assert not np.array_equal(a.log.metrics["critic_loss"][0], a.log.metrics["critic_loss"][1])  # the seeds differ
-    assert a.log.updated[0, c.learning_starts - 1] and not a.log.updated[0, c.learning_starts - 2]
-    assert len(_Program.get(c, runs_sharding(RUNS)[0], 1)._compiled) == 1  # one program for the chunk length, not retraced
-
-
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
-def test_each_run_alone_in_one_long_scan_gets_its_numbers_from_the_sharded_chunked_set(algorithm):
-    """3 runs over the 2 devices (padded to 4: two slots, dealt round the devices) in chunks
-    of 100 steps, against each run alone on one device in one scan of 300, for every
-    algorithm: sharding, padding and chunking change no number. Uniform replay: prioritised
-    replay's importance-weighted loss is deterministic on a fixed layout (above), but XLA:CPU
-    rounds its gradient differently across layouts, at ~1e-5 relative."""
-    c = TINY.for_algorithm(algorithm)
-    together = run(c, _keys(), progress=False, stop_when_solved=False)
-    assert (together.layout.devices, together.layout.slots) == (2, 2)
-    for i in range(RUNS):
-        alone = run(c.replace(chunk_steps=c.total_steps), _keys()[i:i + 1], progress=False, stop_when_solved=False)
-        assert alone.layout.devices == 1
-        chex.assert_trees_all_equal(alone.log, jax.tree.map(lambda x: x[i:i + 1], together.log))
-        chex.assert_trees_all_equal(jax.tree.map(np.asarray, alone.carry), jax.tree.map(lambda x: np.asarray(x)[i:i + 1], together.carry))
-    assert not np.array_equal(together.log.metrics["critic_loss"][0], together.log.metrics["critic_loss"][2])  # distinct runs
-
-
-def _interrupted_and_resumed(c: Config, keys, path):
-    """(the uninterrupted run set, the same set stopped by Ctrl-C after 2 chunks and resumed
-    from its checkpoint at ``path``)."""
-    whole = run(c, keys, progress=False, stop_when_solved=False)
-
-    def stop_after_two(chunk):
-        if chunk.steps_done == 200:
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        run(c, keys, progress=False, stop_when_solved=False, checkpoint=path, on_chunk=stop_after_two)
-    resumed = run(c, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
-    assert resumed.resumed_from == 200
-    return whole, resumed
-
-
-@pytest.mark.parametrize("algorithm, setting", LEARNERS)
-def test_an_interrupted_run_resumes_to_the_uninterrupted_result(algorithm, setting, tmp_path):
-    """3 runs on 2 devices (padded to 4): the checkpoint holds the 3 runs, and resuming lays
-    them out again and ends with every number of the uninterrupted set."""
-    c = SETTINGS[setting].for_algorithm(algorithm)
-    whole, resumed = _interrupted_and_resumed(c, _keys(), tmp_path / "ckpt.npz")
-    assert resumed.carry.step.shape == (RUNS,)
-    chex.assert_trees_all_equal(resumed.log, whole.log)
-    chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry), jax.tree.map(np.asarray, whole.carry))
+def test_on_chunk_returning_true_stops_the_set_after_that_chunk():
+    """A caller's stopping rule (the learning test's): the set ends after the chunk whose
+    callback said so, with the numbers the uninterrupted set had up to there."""
+    keys = jax.random.split(jax.random.PRNGKey(4), 2)
+    seen = []
+    stopped = run(TINY, keys, progress=False, stop_when_solved=False,
+                  on_chunk=lambda chunk: seen.append(chunk.steps_done) or chunk.steps_done == 200)
+    assert seen == [100, 200] and stopped.env_steps == 200 and stopped.log.done.shape[:2] == (2, 200)
+    whole = run(TINY, keys, progress=False, stop_when_solved=False)
+    chex.assert_trees_all_equal(stopped.log, jax.tree.map(lambda x: x[:, :200], whole.log))
 
 
 @pytest.mark.parametrize("seconds, saves", [(0.0, [100, 200, 300]), (1e9, [300])])
@@ -417,8 +365,9 @@ def test_a_resume_falls_back_to_the_previous_checkpoint_and_counts_the_earlier_t
 def test_every_algorithm_beats_the_random_policy(algorithm):
     """Each algorithm's defaults at a small budget (``benchmarks.learning_floor.config``: 8k or
     12k env steps, batch 256) on seeds 0-3: at least 2 of the 4 return the ball, their last
-    100 episodes averaging over 3x the random policy's score in longer rallies. Seeds run a
-    device's worth at a time, and the test stops once 2 have learned.
+    100 episodes averaging over 3x the random policy's score in longer rallies, at one of the
+    checks every 1k env steps. Seeds run a device's worth at a time, each set stops once all
+    its seeds have learned, and the test once 2 have.
 
     One seed follows another trajectory on another CPU (XLA rounds AVX2 and AVX-512 code
     differently), so the rule is over seeds: ``python -m benchmarks.learning_floor`` runs the
@@ -426,11 +375,12 @@ def test_every_algorithm_beats_the_random_policy(algorithm):
     (docs/results.md, "The learning test's floor")."""
     from benchmarks.learning_floor import NEEDED, SEEDS, seeds_learned
 
-    learned = []  # one seed per device at a time, stopping once the rule's count is reached: the same verdict as all 4
-    while sum(learned) < NEEDED and len(learned) < SEEDS:
-        learned += seeds_learned(algorithm, min(jax.device_count(), SEEDS - len(learned)), first=len(learned))
-    print(f"{algorithm}: seeds that learned {learned}")
-    assert sum(learned) >= NEEDED, f"{algorithm}: {sum(learned)} of {SEEDS} seeds learned, {NEEDED} needed"
+    when = []  # env steps to learn per seed (None: not within the budget)
+    while sum(w is not None for w in when) < NEEDED and len(when) < SEEDS:
+        when += seeds_learned(algorithm, min(jax.device_count(), SEEDS - len(when)), first=len(when))
+    print(f"{algorithm}: env steps to learn, per seed: {when}")
+    learned = sum(w is not None for w in when)
+    assert learned >= NEEDED, f"{algorithm}: {learned} of {SEEDS} seeds learned, {NEEDED} needed"
 
 
 def test_the_critics_split_first_layer_has_the_gradients_of_one_product():

@@ -1,5 +1,6 @@
 """Prioritised replay: the sum tree (drift, draws), importance weights, the max-priority
-insert, the refresh from TD errors, and training with it for every algorithm."""
+insert, the refresh from TD errors (training with it, for every algorithm:
+tests/test_guarantees.py)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -8,8 +9,7 @@ from scipy import stats
 
 from envs.registry import ENVS
 from jaxddpg import replay, sumtree
-from jaxddpg.agents import AGENTS
-from jaxddpg.loop import build, make_chunks
+from jaxddpg.loop import make_chunks
 from jaxddpg.runner import run
 import shared
 
@@ -96,29 +96,9 @@ def test_importance_weights_are_normalised_inverse_probabilities():
 TINY = shared.TINY.replace(replay="prioritized")
 
 
-@pytest.mark.parametrize("algorithm", list(AGENTS))
-def test_every_algorithm_trains_on_mpe_with_prioritized_replay_and_refreshes_its_priorities(algorithm):
-    c = shared.PRIORITIZED.for_algorithm(algorithm)
-    keys = jax.random.split(jax.random.PRNGKey(4), shared.RUNS)  # tests/test_agents.py's programs
-    r = run(c, keys, progress=False, stop_when_solved=False)
-    carry, log = jax.tree.map(lambda x: np.asarray(x)[0], (r.carry, r.log))
-    assert bool(log.updated[-1]) and np.all(np.isfinite(np.asarray(log.metrics["critic_loss"])))
-    assert int(carry.episodes) == c.total_steps // 25 and np.all(log.score[log.done] < 0)  # MPE: 25-step episodes, costs only
-    buf = carry.replay
-    per_row = ENVS[c.env].num_agents if build(c).agent.unit == "agent" else 1
-    leaves = np.asarray(sumtree.leaves(buf.priorities.tree))
-    filled = leaves[: int(buf.size) * per_row]
-    assert int(buf.size) == c.total_steps and np.all(filled > 0) and np.all(leaves[int(buf.size) * per_row:] == 0)
-    # the sampled units were refreshed from TD errors: they no longer all sit at the insert priority;
-    # the insert priority is the largest seen (p_1 = 1 until a TD error exceeds it), which a unit
-    # refreshed since may have left (the insert rule itself: test_new_transitions_enter_at_...)
-    assert len(np.unique(filled)) > 100 and float(buf.priorities.top) >= max(1.0, filled.max())
-    assert float(sumtree.total(buf.priorities.tree)) == pytest.approx(float(filled.astype(np.float64).sum()), rel=1e-5)
-
-
 def test_alpha_zero_keeps_every_priority_equal():
     c = shared.PRIORITIZED.replace(per_alpha=0.0)  # traced: the programs of the test above
-    r = run(c, jax.random.split(jax.random.PRNGKey(4), shared.RUNS), progress=False, stop_when_solved=False)
+    r = run(c, shared.keys(), progress=False, stop_when_solved=False)
     tree = np.asarray(r.carry.replay.priorities.tree)[0]
     leaves = np.asarray(sumtree.leaves(tree))[: int(r.carry.replay.size[0]) * ENVS[c.env].num_agents]  # ddpg: agent units
     np.testing.assert_array_equal(leaves, 1.0)  # p ** 0: every unit equally likely

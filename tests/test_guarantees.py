@@ -1,0 +1,76 @@
+"""The guarantees every algorithm keeps, checked on one run set per algorithm (PRIORITIZED:
+MPE, prioritised replay, 3 runs over the suite's 2 devices, padded to 4, in chunks of 100
+steps): it trains and refreshes its priorities, each run alone on one device in one scan
+gets the set's numbers, and a set stopped after 2 chunks and resumed ends with them too.
+
+One test per algorithm, so its two programs (the set's and a lone run's) compile once, in
+one worker."""
+import chex
+import jax
+import numpy as np
+import pytest
+
+from envs.registry import ENVS
+from jaxddpg import sumtree
+from jaxddpg.agents import AGENTS
+from jaxddpg.devices import runs_sharding
+from jaxddpg.loop import build
+from jaxddpg.runner import _Program, run
+from shared import PRIORITIZED, RUNS, keys
+
+
+def _trains_and_refreshes_its_priorities(c, r):
+    carry, log = jax.tree.map(lambda x: np.asarray(x)[0], (r.carry, r.log))
+    assert bool(log.updated[-1]) and np.all(np.isfinite(np.asarray(log.metrics["critic_loss"])))
+    assert log.updated[c.learning_starts - 1] and not log.updated[c.learning_starts - 2]
+    assert int(carry.episodes) == c.total_steps // 25 and np.all(log.score[log.done] < 0)  # MPE: 25-step episodes, costs only
+    assert not np.array_equal(r.log.metrics["critic_loss"][0], r.log.metrics["critic_loss"][2])  # the seeds differ
+    buf = carry.replay
+    per_row = ENVS[c.env].num_agents if build(c).agent.unit == "agent" else 1
+    leaves = np.asarray(sumtree.leaves(buf.priorities.tree))
+    filled = leaves[: int(buf.size) * per_row]
+    assert int(buf.size) == c.total_steps and np.all(filled > 0) and np.all(leaves[int(buf.size) * per_row:] == 0)
+    # the sampled units were refreshed from TD errors: they no longer all sit at the insert priority;
+    # the insert priority is the largest seen (p_1 = 1 until a TD error exceeds it), which a unit
+    # refreshed since may have left (the insert rule itself: tests/test_prioritized.py)
+    assert len(np.unique(filled)) > 100 and float(buf.priorities.top) >= max(1.0, filled.max())
+    assert float(sumtree.total(buf.priorities.tree)) == pytest.approx(float(filled.astype(np.float64).sum()), rel=1e-5)
+
+
+def _each_run_alone_gets_the_sets_numbers(c, together):
+    """Sharding, padding (two slots, dealt round the devices) and chunking change no number,
+    prioritised replay's importance weights included."""
+    assert (together.layout.devices, together.layout.slots) == (2, 2)
+    for i in range(RUNS):
+        alone = run(c.replace(chunk_steps=c.total_steps), keys()[i:i + 1], progress=False, stop_when_solved=False)
+        assert alone.layout.devices == 1
+        chex.assert_trees_all_equal(alone.log, jax.tree.map(lambda x: x[i:i + 1], together.log))
+        chex.assert_trees_all_equal(jax.tree.map(np.asarray, alone.carry), jax.tree.map(lambda x: np.asarray(x)[i:i + 1], together.carry))
+
+
+def _resumes_to_the_sets_numbers(c, whole, path):
+    """Run again, stopped by Ctrl-C after 2 of 3 chunks and resumed from the checkpoint: it
+    holds the 3 runs, and resuming lays them out again and ends with every number of the
+    uninterrupted set (so the rerun of the same seeds gave the same numbers too), from the
+    one chunk program."""
+
+    def stop_after_two(chunk):
+        if chunk.steps_done == 200:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(c, keys(), progress=False, stop_when_solved=False, checkpoint=path, on_chunk=stop_after_two)
+    resumed = run(c, keys(), progress=False, stop_when_solved=False, checkpoint=path, resume=True)
+    assert resumed.resumed_from == 200 and resumed.carry.step.shape == (RUNS,)
+    chex.assert_trees_all_equal(resumed.log, whole.log)
+    chex.assert_trees_all_equal(jax.tree.map(np.asarray, resumed.carry), jax.tree.map(np.asarray, whole.carry))
+    assert len(_Program.get(c, runs_sharding(RUNS)[0], 1)._compiled) == 1  # one program for the chunk length, not retraced
+
+
+@pytest.mark.parametrize("algorithm", list(AGENTS))
+def test_every_guarantee_holds_for(algorithm, tmp_path):
+    c = PRIORITIZED.for_algorithm(algorithm)
+    r = run(c, keys(), progress=False, stop_when_solved=False)
+    _trains_and_refreshes_its_priorities(c, r)
+    _each_run_alone_gets_the_sets_numbers(c, r)
+    _resumes_to_the_sets_numbers(c, r, tmp_path / "ckpt.npz")
