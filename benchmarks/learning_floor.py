@@ -133,9 +133,8 @@ def main() -> None:
     earlier = (read(name) or {}).get("algorithms", {})  # the algorithms this run did not measure are kept
     write(name, {"seeds": args.seeds, "first_seed": args.first_seed, "rule": f"{NEEDED} of {SEEDS}", "set": changes,
                  "max_isa": isa.group(1) if isa else None, "algorithms": earlier | results})
-    print(table(["algorithm", "env steps", "seeds learned", "median env steps to learn", "95% interval", f"P({NEEDED}-of-{SEEDS} fails) at the rate seen",
-                 "at the interval's low end",
-                 "seeds that did not"], rows))
+    print(table(["algorithm", "env steps", "seeds learned", "median env steps to learn", "95% interval",
+                 f"P({NEEDED}-of-{SEEDS} fails) at the rate seen", "at the interval's low end", "seeds that did not"], rows))
 
 
 if __name__ == "__main__":

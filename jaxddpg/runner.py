@@ -420,8 +420,9 @@ class _StopAfterChunk:
 
 def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solved: bool, progress: bool, saves: _Saves,
                 on_chunk, clock: _Clock) -> _Progress:
-    """Runs chunks until the budget is spent (or every run solved, or on_chunk says enough): progress bar, checkpoints,
-    and a last checkpoint at the end and when Ctrl-C or SIGTERM stops it after a chunk."""
+    """Runs chunks until the budget is spent (or every run solved, or on_chunk says enough):
+    progress bar, checkpoints, and a last checkpoint at the end and when Ctrl-C or SIGTERM
+    stops it after a chunk."""
     runs, length, layout, checkpoint = p.runs, _chunk_length(config), p.layout, saves.path
     bar = tqdm(total=config.total_steps, initial=state.steps_done, unit="step", disable=not progress, dynamic_ncols=True)
     chunk_start = saved_at = time.perf_counter()
