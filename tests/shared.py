@@ -21,6 +21,17 @@ def keys() -> jax.Array:
     return jax.random.split(jax.random.PRNGKey(4), RUNS)
 
 
+def ctrl_c_at(steps: int):
+    """An ``on_chunk`` callback that raises KeyboardInterrupt after the chunk that reaches
+    ``steps`` env steps, as a Ctrl-C there would."""
+
+    def callback(chunk):
+        if chunk.steps_done == steps:
+            raise KeyboardInterrupt
+
+    return callback
+
+
 GRID = ("buffer_size=2048", "batch_size=64", "learning_starts=100", "chunk_steps=100", "norm=none", "hidden=16x16", "eval_episodes=0")
 """TINY as sweep --grid items (with --total-steps 300)."""
 

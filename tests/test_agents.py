@@ -18,7 +18,7 @@ from jaxddpg.agents.ddpg import networks
 from jaxddpg.loop import make_train
 from jaxddpg import runner
 from jaxddpg.runner import _Program, run
-from shared import TINY
+from shared import TINY, ctrl_c_at
 
 ALGORITHMS = list(AGENTS)
 SPEC = Spec(num_agents=2, obs_size=24, action_size=2, num_envs=3)
@@ -345,13 +345,8 @@ def test_a_resume_falls_back_to_the_previous_checkpoint_and_counts_the_earlier_t
     keys = jax.random.split(jax.random.PRNGKey(4), 2)
     whole = run(TINY, keys, progress=False, stop_when_solved=False)
     path = tmp_path / "ckpt.npz"
-
-    def stop_after_two(chunk):
-        if chunk.steps_done == 200:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):  # saved after chunks 1 and 2
-        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, checkpoint_seconds=0.0, on_chunk=stop_after_two)
+        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, checkpoint_seconds=0.0, on_chunk=ctrl_c_at(200))
     path.unlink()  # as if killed after the first rename: only the save of chunk 1 is left
     resumed = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
     assert resumed.resumed_from == 100 and f"resuming from the one before it, {runner.ckpt.previous(path)}" in capsys.readouterr().err

@@ -16,7 +16,7 @@ from jaxddpg.agents import AGENTS
 from jaxddpg.devices import runs_sharding
 from jaxddpg.loop import build
 from jaxddpg.runner import _Program, run
-from shared import PRIORITIZED, RUNS, keys
+from shared import PRIORITIZED, RUNS, ctrl_c_at, keys
 
 
 def _trains_and_refreshes_its_priorities(c, r):
@@ -53,13 +53,8 @@ def _resumes_to_the_sets_numbers(c, whole, path):
     holds the 3 runs, and resuming lays them out again and ends with every number of the
     uninterrupted set (so the rerun of the same seeds gave the same numbers too), from the
     one chunk program."""
-
-    def stop_after_two(chunk):
-        if chunk.steps_done == 200:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        run(c, keys(), progress=False, stop_when_solved=False, checkpoint=path, on_chunk=stop_after_two)
+        run(c, keys(), progress=False, stop_when_solved=False, checkpoint=path, on_chunk=ctrl_c_at(200))
     resumed = run(c, keys(), progress=False, stop_when_solved=False, checkpoint=path, resume=True)
     assert resumed.resumed_from == 200 and resumed.carry.step.shape == (RUNS,)
     chex.assert_trees_all_equal(resumed.log, whole.log)
