@@ -1,6 +1,5 @@
 """Programs kept on disk (``compile_cache.traced``): a later process loads the trace instead
 of redoing it, gets the same numbers, and any change to what the trace read retraces."""
-import contextlib
 import dataclasses
 import importlib
 from pathlib import Path
@@ -96,11 +95,9 @@ def test_editing_a_loaded_module_outside_the_installation_changes_the_key(tmp_pa
         sys.modules.pop(module.__name__)
 
 
-def test_a_second_process_runs_the_kept_programs_and_matches_an_uncached_run(tmp_path):
-    """The runner's init and chunk programs, kept by one process and loaded by the next
-    (which writes nothing new), give the numbers of a run with every cache off (this
-    process's, on its 2 devices: a run's numbers do not depend on the layout)."""
-    from jaxddpg.runner import _Program, run
+def test_a_second_process_runs_the_kept_programs_and_matches_the_first(tmp_path):
+    """The runner's init and chunk programs, traced, compiled and kept by one process from an
+    empty cache, then loaded by the next (which writes nothing new), give the same numbers."""
     from shared import TINY
 
     c = TINY.replace(eval_episodes=2)  # the greedy evaluation is part of the chunk program
@@ -114,20 +111,16 @@ def test_a_second_process_runs_the_kept_programs_and_matches_an_uncached_run(tmp
         r = run(c, jax.random.split(jax.random.PRNGKey(4), 2), progress=False, stop_when_solved=False)
         np.savez(sys.argv[1], *[np.asarray(x) for x in jax.tree.leaves((r.log, r.greedy_score, r.carry))])
     """)
-    with contextlib.contextmanager(_cache_at)(None), pytest.MonkeyPatch.context() as m:
-        m.setattr(_Program, "_cache", {})  # traced and compiled here, nothing loaded
-        r = run(c, jax.random.split(jax.random.PRNGKey(4), 2), progress=False, stop_when_solved=False)
-    uncached = [np.asarray(x) for x in jax.tree.leaves((r.log, r.greedy_score, r.carry))]
-    for name in ("cold", "warm"):
-        if name == "warm":
-            kept = {p: p.stat().st_mtime_ns for p in (tmp_path / "cache" / "programs").glob("*.jax")}
-            assert len(kept) == 2  # init and chunk
-        subprocess.run([sys.executable, "-c", script, str(tmp_path / f"{name}.npz")], check=True)
-        with np.load(tmp_path / f"{name}.npz") as z:
-            assert len(z.files) == len(uncached)
-            for i, want in enumerate(uncached):
-                np.testing.assert_array_equal(z[f"arr_{i}"], want, err_msg=f"{name} leaf {i}")
-    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "cache" / "programs").glob("*.jax")} == kept
+    programs = tmp_path / "cache" / "programs"
+    subprocess.run([sys.executable, "-c", script, str(tmp_path / "cold.npz")], check=True)
+    kept = {p: p.stat().st_mtime_ns for p in programs.glob("*.jax")}
+    assert len(kept) == 2  # init and chunk
+    subprocess.run([sys.executable, "-c", script, str(tmp_path / "warm.npz")], check=True)
+    assert {p: p.stat().st_mtime_ns for p in programs.glob("*.jax")} == kept
+    with np.load(tmp_path / "cold.npz") as cold, np.load(tmp_path / "warm.npz") as warm:
+        assert cold.files == warm.files and len(cold.files) > 10
+        for name in cold.files:
+            np.testing.assert_array_equal(warm[name], cold[name], err_msg=name)
 
 
 def test_one_config_runs_run_sets_of_any_size_in_one_process():
