@@ -64,6 +64,15 @@ def _gymnax(name: str):
     return make
 
 
+def _brax(name: str, limit: int):
+    def make(max_steps: int | None):
+        from envs.brax import Brax
+
+        return Brax(name, limit if max_steps is None else max_steps)
+
+    return make
+
+
 @dataclass(frozen=True)
 class EnvEntry:
     """make(max_steps, **options) builds the env (max_steps None: its own limit); options names
@@ -85,6 +94,12 @@ ENVS = {
     # the usual solved line, -200, as both the training average's target and a greedy mark
     "gymnax/Pendulum-v1": EnvEntry(_gymnax("Pendulum-v1"), 1, Task("sum", 100, -200.0, (-200.0,)),
                                    "gymnax's Pendulum-v1 (Gymnasium's swing-up), one agent"),
+    # Brax's MuJoCo envs on its mjx backend; limits and solved lines: Gymnasium's v5 registrations
+    "brax/inverted_double_pendulum": EnvEntry(_brax("inverted_double_pendulum", 1000), 1, Task("sum", 100, 9100.0, (9100.0,)),
+                                              "Brax's inverted_double_pendulum (mjx), one agent"),
+    "brax/reacher": EnvEntry(_brax("reacher", 50), 1, Task("sum", 100, -3.75, (-3.75,)), "Brax's reacher (mjx), one agent"),
+    "brax/halfcheetah": EnvEntry(_brax("halfcheetah", 1000), 1, Task("sum", 100, 4800.0, (4800.0,)),
+                                 "Brax's halfcheetah (mjx), one agent"),
 }
 RENAMED = {"mpe-spread": "jaxmarl/MPE_simple_spread_v3"}
 """Earlier names of envs, refused with their new one."""

@@ -1,13 +1,15 @@
 """Other projects' envs through the multi-agent Env contract (JaxMARL's MPE simple_spread,
-gymnax's Pendulum-v1 as one agent) and the registry's own options per env. Every algorithm
-trains on MPE in tests/test_prioritized.py and tests/test_agents.py; here each one's
-training step is traced on every env's shapes."""
+gymnax's Pendulum-v1 and Brax's MuJoCo envs as one agent) and the registry's own options per
+env. Every algorithm trains on MPE in tests/test_guarantees.py; here each one's training
+program is traced on a one-agent and a three-agent env, and every env's with the default
+algorithm."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from envs import make_vec_env
+from envs.brax import Brax
 from envs.gymnax import Gymnax
 from envs.mpe import SimpleSpread
 from envs import registry
@@ -83,11 +85,53 @@ def test_pendulum_is_one_agent_whose_action_spans_the_torque_and_which_truncates
         env.step(s, jnp.zeros((2, 1)))
 
 
-@pytest.mark.parametrize("env_name", [name for name in ENVS if name != "tennis"])
-@pytest.mark.parametrize("algorithm", list(AGENTS))
-def test_every_algorithms_training_traces_on_every_envs_shapes(algorithm, env_name):
-    """The whole training program, traced (not compiled) for each algorithm on each env: one
-    agent or three, other observation and action sizes than Tennis's."""
+def test_brax_envs_are_one_agent_with_brax_rewards_terminations_and_the_adapters_time_limit():
+    """Brax's reacher (never terminates: truncated at Gymnasium's 50 steps) and
+    inverted_double_pendulum (terminates once the tip falls), stepped through the adapter
+    with Brax's [-1, 1] actions passed through unscaled."""
+    sizes = {name: (ENVS[name].num_agents, (e := registry.make(name)).observation_size, e.action_size, e.max_steps)
+             for name in ("brax/reacher", "brax/inverted_double_pendulum", "brax/halfcheetah")}
+    assert sizes == {"brax/reacher": (1, 11, 2, 50), "brax/inverted_double_pendulum": (1, 8, 1, 1000),
+                     "brax/halfcheetah": (1, 17, 6, 1000)}
+    assert ENVS["brax/reacher"].task.marks == (-3.75,) and ENVS["brax/inverted_double_pendulum"].task.target == 9100.0
+    key = jax.random.PRNGKey(0)
+    env = Brax("reacher", 50)
+    s = env.reset(key)
+    total = 0.0
+    for t in range(50):
+        key, sub = jax.random.split(key)
+        a = jax.random.uniform(sub, (1, 2), minval=-1.5, maxval=1.5)  # outside [-1, 1]: clipped
+        s = env.step(s, a)
+        clipped = np.clip(np.asarray(a[0]), -1, 1)
+        # Brax's reacher: minus the fingertip-to-target distance (the last 3 observations), minus |a|^2
+        want = -np.linalg.norm(np.asarray(s.obs[0, -3:])) - np.sum(clipped ** 2)
+        assert float(s.reward[0]) == pytest.approx(want, rel=1e-4, abs=1e-5)
+        total += float(s.reward[0])
+        assert float(s.info["terminated"]) == 0 and float(s.done) == float(t == 49)
+    assert float(s.info["truncation"]) == 1 and float(s.info["returns"][0]) == pytest.approx(total, rel=1e-5)
+    with pytest.raises(ValueError, match=r"shape \(1, 2\)"):
+        env.step(s, jnp.zeros((2, 2)))
+    env = Brax("inverted_double_pendulum", 1000)
+    s = env.reset(jax.random.PRNGKey(1))
+    for t in range(1000):
+        s = env.step(s, jnp.ones((1, 1)))  # full push one way: the poles fall
+        if float(s.done):
+            break
+    assert t < 100 and float(s.info["terminated"]) == 1 and float(s.info["truncation"]) == 0
+    assert float(s.reward[0]) < 0  # the falling step pays no alive bonus, only the penalties
+    with pytest.raises(ValueError, match="max_steps must be a positive int"):
+        Brax("reacher", 0)
+
+
+PAIRS = [(algorithm, env) for algorithm in AGENTS for env in ("jaxmarl/MPE_simple_spread_v3", "gymnax/Pendulum-v1")]
+PAIRS += [(TINY.algorithm, env) for env in ENVS if env not in ("tennis", "jaxmarl/MPE_simple_spread_v3", "gymnax/Pendulum-v1")]
+
+
+@pytest.mark.parametrize("algorithm, env_name", PAIRS)
+def test_every_algorithms_training_traces_on_one_and_three_agents_and_every_envs_with_the_default(algorithm, env_name):
+    """The whole training program, traced (not compiled): every algorithm on one agent and on
+    three, with other observation and action sizes than Tennis's, and every env with the
+    default algorithm (an agent sees an env only through its sizes)."""
     c = TINY.for_algorithm(algorithm).replace(env=env_name)
     spec = registry.make(env_name)
     carry, log = jax.eval_shape(make_train(c), jax.random.PRNGKey(0))
