@@ -521,7 +521,8 @@ class _Program:
         """The initial state of one slot's runs (compiled once per shape and layout of ``keys``)."""
         shape = jax.ShapeDtypeStruct(keys.shape, keys.dtype, sharding=keys.sharding)
         if shape not in self._initial:
-            self._initial[shape] = compile_cache.traced(self._init, (shape,), donate=0, what=("init", self._key))
+            self._initial[shape] = _placed(compile_cache.traced(self._init, (shape,), donate=0, what=("init", self._key)),
+                                           keys.sharding)
         return self._initial[shape](keys)
 
     def chunk(self, length: int, shapes):
@@ -533,9 +534,19 @@ class _Program:
                 carry, log = self._chunks.run(carry, hyper, length, end, stop)
                 return carry, log, self._chunks.evaluate(carry)
 
-            self._compiled[key] = compile_cache.traced(self._per_device(chunk), shapes, donate=1,
-                                                       what=("chunk", self._key, length))
+            self._compiled[key] = _placed(compile_cache.traced(self._per_device(chunk), shapes, donate=1,
+                                                               what=("chunk", self._key, length)),
+                                          jax.tree.leaves(shapes)[0].sharding)
         return self._compiled[key]
+
+
+def _placed(fn, sharding):
+    """``fn`` with the zero-size arrays it returns put back on ``sharding``: XLA hands them
+    back replicated (Brax's mjx state holds some), and a program that takes them refuses that."""
+    def call(*args):
+        return jax.tree.map(lambda x: jax.device_put(x, sharding) if x.size == 0 and x.sharding != sharding else x, fn(*args))
+
+    return call
 
 
 def _over_slot(fn, width: int):
