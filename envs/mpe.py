@@ -1,12 +1,14 @@
-"""JaxMARL's MPE cooperative navigation (``simple_spread``, continuous actions) through the
-multi-agent Env contract of ``envs.registry``: a second env from another project.
+"""JaxMARL's cooperative MPE scenarios (Lowe et al. 2017; continuous actions) through the
+multi-agent Env contract of ``envs.registry``.
 
-Three agents must cover three landmarks without colliding (Lowe et al. 2017). The adapter is
-thin: JaxMARL's own ``SimpleSpreadMPE`` steps the world; here its per-agent dicts become
-(agents, ...) arrays, and an action in [-1, 1]^5 is mapped to JaxMARL's [0, 1]^5 (no-op,
-left, right, down, up forces) by (a + 1) / 2. Episodes are truncated after ``max_steps``
-(25, JaxMARL's default) and never terminate, so the learner always bootstraps. Needs the
-``jaxmarl`` extra (``pip install "jaxddpg[jaxmarl]"``).
+``simple_spread``: three agents cover three landmarks without colliding; ``simple_reference``:
+two agents each guide the other to a landmark only it knows, over a communication channel.
+The adapter is thin: JaxMARL's own scenario (``jaxmarl.make``) steps the world; here its
+per-agent dicts become (agents, ...) arrays, and an action in [-1, 1]^A is mapped to
+JaxMARL's [0, 1]^A (the no-op, left, right, down and up forces, then any communication
+channels) by (a + 1) / 2. Episodes are truncated after ``max_steps`` (25, JaxMARL's default)
+and never terminate, so the learner always bootstraps. Needs the ``jaxmarl`` extra
+(``pip install "jaxddpg[jaxmarl]"``).
 """
 from __future__ import annotations
 
@@ -26,23 +28,27 @@ class MPEState:
     key: jax.Array
 
 
-class SimpleSpread(Env):
-    """``obs`` (3, 18): own velocity and position, landmarks and other agents relative to it."""
+class MPE(Env):
+    """JaxMARL's ``name`` (e.g. ``MPE_simple_spread_v3``); every agent sees and acts with the
+    same sizes (simple_spread: ``obs`` (3, 18), own velocity and position, landmarks and other
+    agents relative to it; ``action`` (3, 5))."""
 
-    def __init__(self, num_agents: int = 3, max_steps: int = 25):
+    def __init__(self, name: str, max_steps: int = 25):
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # JaxMARL prints about its optional submodules
+                import jaxmarl
                 from jaxmarl.environments.mpe.default_params import CONTINUOUS_ACT
-                from jaxmarl.environments.mpe.simple_spread import SimpleSpreadMPE
         except ImportError as e:
-            raise ImportError("the jaxmarl/MPE_simple_spread_v3 env needs JaxMARL: pip install 'jaxddpg[jaxmarl]'") from e
+            raise ImportError(f"the jaxmarl/{name} env needs JaxMARL: pip install 'jaxddpg[jaxmarl]'") from e
         if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
             raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
         self.max_steps = max_steps
         # JaxMARL's own limit is set past ours: the adapter truncates.
-        self._env = SimpleSpreadMPE(num_agents=num_agents, num_landmarks=num_agents, action_type=CONTINUOUS_ACT,
-                                    max_steps=max_steps + 1)
-        self.num_agents = num_agents
+        self._env = jaxmarl.make(name, action_type=CONTINUOUS_ACT, max_steps=max_steps + 1)
+        self.num_agents = self._env.num_agents
+        sizes = {(self._env.observation_space(a).shape, self._env.action_space(a).shape) for a in self._env.agents}
+        if len(sizes) != 1:
+            raise ValueError(f"jaxmarl/{name}: its agents observe or act with different sizes {sorted(sizes)}")
 
     def _obs(self, obs: dict) -> jax.Array:
         return jnp.stack([obs[a] for a in self._env.agents]).astype(jnp.float32)

@@ -49,10 +49,13 @@ def _tennis(max_steps: int | None, ball_velocity_bug: bool = True):
     return Tennis(ball_velocity_bug=ball_velocity_bug, max_steps=max_steps or MAX_STEPS)
 
 
-def _mpe_spread(max_steps: int | None):
-    from envs.mpe import SimpleSpread
+def _mpe(name: str):
+    def make(max_steps: int | None):
+        from envs.mpe import MPE
 
-    return SimpleSpread(**({} if max_steps is None else {"max_steps": max_steps}))
+        return MPE(name, **({} if max_steps is None else {"max_steps": max_steps}))
+
+    return make
 
 
 def _gymnax(name: str):
@@ -89,8 +92,10 @@ class EnvEntry:
 ENVS = {
     "tennis": EnvEntry(_tennis, 2, Task("max", 100, 0.5, (0.5, 2.0)), "Unity ML-Agents v0.4 Tennis (the Udacity build)",
                        options=("ball_velocity_bug",)),
-    "jaxmarl/MPE_simple_spread_v3": EnvEntry(_mpe_spread, 3, Task("mean", 100, None),
+    "jaxmarl/MPE_simple_spread_v3": EnvEntry(_mpe("MPE_simple_spread_v3"), 3, Task("mean", 100, None),
                                              "JaxMARL's MPE simple_spread, 3 agents, continuous actions"),
+    "jaxmarl/MPE_simple_reference_v3": EnvEntry(_mpe("MPE_simple_reference_v3"), 2, Task("mean", 100, None),
+                                                "JaxMARL's MPE simple_reference, 2 agents, continuous moves and messages"),
     # the usual solved line, -200, as both the training average's target and a greedy mark
     "gymnax/Pendulum-v1": EnvEntry(_gymnax("Pendulum-v1"), 1, Task("sum", 100, -200.0, (-200.0,)),
                                    "gymnax's Pendulum-v1 (Gymnasium's swing-up), one agent"),

@@ -11,7 +11,7 @@ import pytest
 from envs import make_vec_env
 from envs.brax import Brax
 from envs.gymnax import Gymnax
-from envs.mpe import SimpleSpread
+from envs.mpe import MPE
 from envs import registry
 from envs.registry import ENVS
 from jaxddpg.agents import AGENTS
@@ -31,7 +31,7 @@ def test_each_env_takes_its_own_options_and_an_old_name_names_its_new_one():
 
 
 def test_the_adapter_follows_the_multi_agent_env_contract():
-    env = SimpleSpread()
+    env = MPE("MPE_simple_spread_v3")
     assert (env.num_agents, env.observation_size, env.action_size, env.max_steps) == (3, 18, 5, 25)
     assert ENVS["jaxmarl/MPE_simple_spread_v3"].num_agents == 3 and ENVS["jaxmarl/MPE_simple_spread_v3"].task.target is None
     vec = make_vec_env(8, env)
@@ -53,8 +53,21 @@ def test_the_adapter_follows_the_multi_agent_env_contract():
         env.step(env.reset(jax.random.PRNGKey(0)), jnp.zeros((2, 5)))
 
 
+def test_simple_reference_moves_and_talks_and_an_mpe_of_unequal_agents_is_refused():
+    env = registry.make("jaxmarl/MPE_simple_reference_v3")
+    assert (env.num_agents, env.observation_size, env.action_size, env.max_steps) == (2, 21, 15, 25)
+    assert ENVS["jaxmarl/MPE_simple_reference_v3"].num_agents == 2
+    s = env.reset(jax.random.PRNGKey(0))
+    talk = jnp.zeros((2, 15)).at[:, 5].set(1.0)  # channel 0 at its top, every force at its middle
+    s = env.step(s, talk)
+    assert s.obs.shape == (2, 21) and s.reward.shape == (2,) and np.all(np.asarray(s.reward) <= 0)
+    assert np.all(np.asarray(s.pipeline_state.world.c)[:, 0] > np.asarray(s.pipeline_state.world.c)[:, 1])  # (a+1)/2: 1 > 0.5
+    with pytest.raises(ValueError, match=r"jaxmarl/MPE_simple_tag_v3: its agents observe or act with different sizes"):
+        MPE("MPE_simple_tag_v3")
+
+
 def test_actions_move_the_agents_the_way_jaxmarl_decodes_them():
-    env = SimpleSpread()
+    env = MPE("MPE_simple_spread_v3")
     s = env.reset(jax.random.PRNGKey(3))
     right = jnp.tile(jnp.array([-1.0, -1.0, 1.0, -1.0, -1.0]), (3, 1))  # (a+1)/2 = one-hot "right"
     moved = jax.jit(env.step)(s, right)
