@@ -151,6 +151,7 @@ def test_an_env_state_holding_empty_arrays_runs_chunk_after_chunk_on_every_devic
 
     from envs import registry
     from envs.tennis import MAX_STEPS, Tennis, Wrapper
+    from jaxddpg import runner
 
     class WithEmpty(Wrapper):
         def reset(self, rng):
@@ -165,6 +166,7 @@ def test_an_env_state_holding_empty_arrays_runs_chunk_after_chunk_on_every_devic
         return WithEmpty(Tennis(ball_velocity_bug=ball_velocity_bug, max_steps=max_steps or MAX_STEPS))
 
     monkeypatch.setitem(registry.ENVS, "tennis", dataclasses.replace(registry.ENVS["tennis"], make=make))
+    monkeypatch.setattr(runner._Program, "_cache", {})  # not the tiny config's programs of earlier tests
     r = run(TINY, jax.random.split(jax.random.PRNGKey(0), 2), progress=False, stop_when_solved=False)
     assert r.layout.devices == 2 and r.env_steps == TINY.total_steps  # 3 chunks
     assert r.carry.env_state.info["empty"].shape == (2, TINY.num_envs, 0, 3)
