@@ -505,12 +505,13 @@ class _Program:
         # the budget, the chunking and the traced values (arguments of the programs) do not
         # enter the compiled step: a config that differs only there shares its programs
         defaults = {f.name: f.default for f in dataclasses.fields(Config) if f.name in traced_fields()}
-        key = (config.replace(total_steps=1, chunk_steps=1, **defaults), tuple(d.id for d in sharding.mesh.devices.flat), width)
+        entry = registry.ENVS.get(config.env)  # what the config names but does not hold
+        source = (entry.make.__module__, entry.make.__qualname__, entry.num_agents, entry.task) if entry else None
+        maker = AGENTS.get(config.algorithm)
+        key = (config.replace(total_steps=1, chunk_steps=1, **defaults), tuple(d.id for d in sharding.mesh.devices.flat), width,
+               source, maker and (maker.__module__, maker.__qualname__))
         if key not in cls._cache:
-            entry = registry.ENVS.get(config.env)  # what the config names but does not hold
-            source = (entry.make.__module__, entry.make.__qualname__, entry.num_agents, entry.task) if entry else None
-            maker = AGENTS.get(config.algorithm)
-            cls._cache[key] = cls(config, sharding, width, key + (source, maker and (maker.__module__, maker.__qualname__)))
+            cls._cache[key] = cls(config, sharding, width, key)
         return cls._cache[key]
 
     def init_shapes(self, keys):

@@ -146,12 +146,13 @@ def test_the_runner_vmaps_a_devices_runs_as_on_accelerators(width, runs, slots):
 
 def test_an_env_state_holding_empty_arrays_runs_chunk_after_chunk_on_every_device(monkeypatch):
     """XLA hands a program's zero-size outputs back replicated (Brax's mjx state holds
-    several); the runner puts them back on the runs' sharding, so the next chunk takes them."""
+    several); the runner puts them back on the runs' sharding, so the next chunk takes them.
+    The env registered under the tiny config's name gets its own programs, not those of the
+    tiny config that earlier tests ran in this process."""
     import dataclasses
 
     from envs import registry
     from envs.tennis import MAX_STEPS, Tennis, Wrapper
-    from jaxddpg import runner
 
     class WithEmpty(Wrapper):
         def reset(self, rng):
@@ -166,7 +167,6 @@ def test_an_env_state_holding_empty_arrays_runs_chunk_after_chunk_on_every_devic
         return WithEmpty(Tennis(ball_velocity_bug=ball_velocity_bug, max_steps=max_steps or MAX_STEPS))
 
     monkeypatch.setitem(registry.ENVS, "tennis", dataclasses.replace(registry.ENVS["tennis"], make=make))
-    monkeypatch.setattr(runner._Program, "_cache", {})  # not the tiny config's programs of earlier tests
     r = run(TINY, jax.random.split(jax.random.PRNGKey(0), 2), progress=False, stop_when_solved=False)
     assert r.layout.devices == 2 and r.env_steps == TINY.total_steps  # 3 chunks
     assert r.carry.env_state.info["empty"].shape == (2, TINY.num_envs, 0, 3)
