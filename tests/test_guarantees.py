@@ -2,9 +2,11 @@
 MPE, prioritised replay, 3 runs over the suite's 2 devices, padded to 4, in chunks of 100
 steps): it trains and refreshes its priorities, each run alone on one device in one scan
 gets the set's numbers, and a set stopped after 2 chunks and resumed ends with them too.
+The layout and resume guarantees also hold on the envs of other libraries whose state the
+MPE set does not exercise (gymnax's, and Brax's mjx state with its zero-size arrays).
 
-One test per algorithm, so its two programs (the set's and a lone run's) compile once, in
-one worker."""
+One test per algorithm or env, so its two programs (the set's and a lone run's) compile
+once, in one worker."""
 import chex
 import jax
 import numpy as np
@@ -16,7 +18,7 @@ from jaxddpg.agents import AGENTS
 from jaxddpg.devices import runs_sharding
 from jaxddpg.loop import build
 from jaxddpg.runner import _Program, run
-from shared import PRIORITIZED, RUNS, ctrl_c_at, keys
+from shared import PRIORITIZED, RUNS, TINY, ctrl_c_at, keys
 
 
 def _trains_and_refreshes_its_priorities(c, r):
@@ -67,5 +69,14 @@ def test_every_guarantee_holds_for(algorithm, tmp_path):
     c = PRIORITIZED.for_algorithm(algorithm)
     r = run(c, keys(), progress=False, stop_when_solved=False)
     _trains_and_refreshes_its_priorities(c, r)
+    _each_run_alone_gets_the_sets_numbers(c, r)
+    _resumes_to_the_sets_numbers(c, r, tmp_path / "ckpt.npz")
+
+
+@pytest.mark.parametrize("env", ["gymnax/Pendulum-v1", "brax/inverted_double_pendulum"])
+def test_layout_and_resume_change_no_number_on(env, tmp_path):
+    c = TINY.replace(env=env)
+    r = run(c, keys(), progress=False, stop_when_solved=False)
+    assert bool(r.log.updated[0, -1]) and np.all(np.isfinite(np.asarray(r.log.metrics["critic_loss"])))
     _each_run_alone_gets_the_sets_numbers(c, r)
     _resumes_to_the_sets_numbers(c, r, tmp_path / "ckpt.npz")
