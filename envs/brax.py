@@ -17,6 +17,7 @@ import warnings
 import jax
 
 from envs.one_agent import OneAgent
+from envs.tennis import positive_steps
 
 BACKEND = "mjx"
 
@@ -55,7 +56,7 @@ class Brax(OneAgent):
     """One Brax env as one agent, truncated after ``max_steps``."""
 
     def __init__(self, name: str, max_steps: int):
-        self.max_steps = self._check_max_steps(max_steps)
+        self.max_steps = positive_steps(max_steps)
         self._env, self._reset, self._step, self._obs_size = _load(name)
         self._action_size = int(self._env.action_size)
 

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs.one_agent import OneAgent
+from envs.tennis import positive_steps
 
 
 @struct.dataclass
@@ -30,7 +31,7 @@ class Gymnax(OneAgent):
         except ImportError as e:
             raise ImportError(f"the gymnax/{name} env needs gymnax: pip install 'jaxddpg[gymnax]'") from e
         env, params = gymnax.make(name)
-        self.max_steps = self._check_max_steps(params.max_steps_in_episode if max_steps is None else max_steps)
+        self.max_steps = positive_steps(params.max_steps_in_episode if max_steps is None else max_steps)
         self._env, self._params = env, params.replace(max_steps_in_episode=self.max_steps + 1)  # the adapter truncates
         space = env.action_space(params)
         self._low, self._high = jnp.asarray(space.low, jnp.float32), jnp.asarray(space.high, jnp.float32)

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs.tennis import Env, State
+from envs.tennis import Env, State, positive_steps
 
 
 @struct.dataclass
@@ -40,9 +40,7 @@ class MPE(Env):
                 from jaxmarl.environments.mpe.default_params import CONTINUOUS_ACT
         except ImportError as e:
             raise ImportError(f"the jaxmarl/{name} env needs JaxMARL: pip install 'jaxddpg[jaxmarl]'") from e
-        if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
-            raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
-        self.max_steps = max_steps
+        self.max_steps = positive_steps(max_steps)
         # JaxMARL's own limit is set past ours: the adapter truncates.
         self._env = jaxmarl.make(name, action_type=CONTINUOUS_ACT, max_steps=max_steps + 1)
         self.num_agents = self._env.num_agents

@@ -19,12 +19,6 @@ class OneAgent(Env):
 
     num_agents = 1
 
-    @staticmethod
-    def _check_max_steps(max_steps) -> int:
-        if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
-            raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
-        return max_steps
-
     def reset(self, rng: jax.Array) -> State:
         obs, inner = self._start(rng)
         zero = jnp.float32(0.0)

@@ -318,6 +318,13 @@ def observe(ps: TennisPhysics, ball_velocity_bug: bool = True) -> jax.Array:
     return jnp.stack([racket_u, ps.racket_pos[:, 1], racket_vu, ps.racket_vel[:, 1], ball_u, ball_y, v6, v7], 1)
 
 
+def positive_steps(max_steps) -> int:
+    """``max_steps``, refused unless a positive int: every env's time limit is checked so."""
+    if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
+        raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
+    return max_steps
+
+
 def check_action(action) -> None:
     """Raises ValueError naming the first NaN, Inf or out-of-range entry of a (2, 2) action."""
     a = np.asarray(action)
@@ -347,10 +354,8 @@ class Tennis(Env):
     def __init__(self, ball_velocity_bug: bool = True, max_steps: int = MAX_STEPS, check_actions: bool = False):
         if not isinstance(ball_velocity_bug, bool):
             raise TypeError(f"ball_velocity_bug must be a bool, got {ball_velocity_bug!r}")
-        if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
-            raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
         self.ball_velocity_bug = ball_velocity_bug
-        self.max_steps = max_steps
+        self.max_steps = positive_steps(max_steps)
         self.check_actions = bool(check_actions)
 
     def reset(self, rng: jax.Array) -> State:
