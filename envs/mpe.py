@@ -1,10 +1,15 @@
-"""JaxMARL's cooperative MPE scenarios (Lowe et al. 2017; continuous actions) through the
-multi-agent Env contract of ``envs.registry``.
+"""JaxMARL's MPE scenarios (Lowe et al. 2017; continuous actions) through the multi-agent Env
+contract of ``envs.registry``.
 
-``simple_spread``: three agents cover three landmarks without colliding; ``simple_reference``:
-two agents each guide the other to a landmark only it knows, over a communication channel.
+Cooperative: ``simple_spread``, three agents cover three landmarks without colliding;
+``simple_reference``, two agents each guide the other to a landmark only it knows, over a
+communication channel. Competitive (their tasks score the teams apart): ``simple_tag``, three
+slow adversaries chase one fast agent; ``simple_adversary``, two agents cover the target
+landmark while an adversary, who does not know which it is, tries to reach it too.
 The adapter is thin: JaxMARL's own scenario (``jaxmarl.make``) steps the world; here its
-per-agent dicts become (agents, ...) arrays, and an action in [-1, 1]^A is mapped to
+per-agent dicts become (agents, ...) arrays, an agent whose observation is shorter than the
+longest (simple_tag's runner, simple_adversary's adversary) gets zeros after its own, and an
+action in [-1, 1]^A is mapped to
 JaxMARL's [0, 1]^A (the no-op, left, right, down and up forces, then any communication
 channels) by (a + 1) / 2. Episodes are truncated after ``max_steps`` (25, JaxMARL's default)
 and never terminate, so the learner always bootstraps. Needs the ``jaxmarl`` extra
@@ -29,9 +34,9 @@ class MPEState:
 
 
 class MPE(Env):
-    """JaxMARL's ``name`` (e.g. ``MPE_simple_spread_v3``); every agent sees and acts with the
-    same sizes (simple_spread: ``obs`` (3, 18), own velocity and position, landmarks and other
-    agents relative to it; ``action`` (3, 5))."""
+    """JaxMARL's ``name`` (e.g. ``MPE_simple_spread_v3``), whose agents act with the same sizes
+    (simple_spread: ``obs`` (3, 18), own velocity and position, landmarks and other agents
+    relative to it; ``action`` (3, 5))."""
 
     def __init__(self, name: str, max_steps: int = 25):
         try:
@@ -44,12 +49,15 @@ class MPE(Env):
         # JaxMARL's own limit is set past ours: the adapter truncates.
         self._env = jaxmarl.make(name, action_type=CONTINUOUS_ACT, max_steps=max_steps + 1)
         self.num_agents = self._env.num_agents
-        sizes = {(self._env.observation_space(a).shape, self._env.action_space(a).shape) for a in self._env.agents}
+        sizes = {self._env.action_space(a).shape for a in self._env.agents}
         if len(sizes) != 1:
-            raise ValueError(f"jaxmarl/{name}: its agents observe or act with different sizes {sorted(sizes)}")
+            raise ValueError(f"jaxmarl/{name}: its agents act with different sizes {sorted(sizes)}")
+        self._obs_sizes = [self._env.observation_space(a).shape[0] for a in self._env.agents]
 
     def _obs(self, obs: dict) -> jax.Array:
-        return jnp.stack([obs[a] for a in self._env.agents]).astype(jnp.float32)
+        """(agents, the longest observation), each agent's padded with zeros."""
+        width = self.observation_size
+        return jnp.stack([jnp.pad(obs[a], (0, width - n)) for a, n in zip(self._env.agents, self._obs_sizes)]).astype(jnp.float32)
 
     def reset(self, rng: jax.Array) -> State:
         k_reset, k_run = jax.random.split(rng)
@@ -77,7 +85,7 @@ class MPE(Env):
 
     @property
     def observation_size(self) -> int:
-        return self._env.observation_space(self._env.agents[0]).shape[0]
+        return max(self._obs_sizes)
 
     @property
     def action_size(self) -> int:

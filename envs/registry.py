@@ -14,6 +14,7 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 SCORES = ("max", "mean", "sum")
 
@@ -25,22 +26,38 @@ class Task:
     score: how the agents' episode returns become one episode score (Tennis: the max, the
     Udacity rule); solved: the first ``window``-episode average score >= ``target`` (None:
     the task has no solve line); marks: greedy (noise-free) scores whose first crossing a
-    run's summary reports, in env steps and seconds, as peers that report evaluation scores do."""
+    run's summary reports, in env steps and seconds, as peers that report evaluation scores do;
+    teams: a competitive task's sides, (name, agent indices) each, scored apart (each team's
+    score is the mean of its agents' returns); the episode score, and with it the window,
+    target and marks, then reads the first team's agents only."""
 
     score: str = "max"
     window: int = 100
     target: float | None = 0.5
     marks: tuple[float, ...] = ()
+    teams: tuple[tuple[str, tuple[int, ...]], ...] = ()
 
     def __post_init__(self):
         if self.score not in SCORES:
             raise ValueError(f"Task.score={self.score!r}: expected one of {SCORES}")
         if self.window < 1:
             raise ValueError(f"Task.window={self.window}: must be >= 1")
+        members = [i for _, agents in self.teams for i in agents]
+        names = [name for name, _ in self.teams]
+        if len(set(names)) != len(names) or len(set(members)) != len(members) or min(members, default=0) < 0 \
+                or not all(agents for _, agents in self.teams):
+            raise ValueError(f"Task.teams={self.teams!r}: expected distinct names over disjoint, non-empty sets of agent indices")
 
     def episode_score(self, returns: jax.Array) -> jax.Array:
         """returns: (..., agents) -> (...)."""
+        if self.teams:
+            returns = returns[..., jnp.asarray(self.teams[0][1])]
         return {"max": jnp.max, "mean": jnp.mean, "sum": jnp.sum}[self.score](returns, axis=-1)
+
+    def team_scores(self, returns: np.ndarray) -> dict[str, np.ndarray]:
+        """Each team's score, the mean of its agents' returns: returns (..., agents) -> {name: (...)}."""
+        returns = np.asarray(returns, np.float32)
+        return {name: returns[..., list(agents)].mean(-1) for name, agents in self.teams}
 
 
 def _tennis(max_steps: int | None, ball_velocity_bug: bool = True):
@@ -96,6 +113,13 @@ ENVS = {
                                              "JaxMARL's MPE simple_spread, 3 agents, continuous actions"),
     "jaxmarl/MPE_simple_reference_v3": EnvEntry(_mpe("MPE_simple_reference_v3"), 2, Task("mean", 100, None),
                                                 "JaxMARL's MPE simple_reference, 2 agents, continuous moves and messages"),
+    # competitive: the sides in JaxMARL's agent order, adversaries first, so the episode score is theirs
+    "jaxmarl/MPE_simple_tag_v3": EnvEntry(_mpe("MPE_simple_tag_v3"), 4,
+                                          Task("mean", 100, None, teams=(("adversaries", (0, 1, 2)), ("agents", (3,)))),
+                                          "JaxMARL's MPE simple_tag, 3 chasers and 1 runner, continuous actions"),
+    "jaxmarl/MPE_simple_adversary_v3": EnvEntry(_mpe("MPE_simple_adversary_v3"), 3,
+                                                Task("mean", 100, None, teams=(("adversaries", (0,)), ("agents", (1, 2)))),
+                                                "JaxMARL's MPE simple_adversary, 1 adversary and 2 agents, continuous actions"),
     # the usual solved line, -200, as both the training average's target and a greedy mark
     "gymnax/Pendulum-v1": EnvEntry(_gymnax("Pendulum-v1"), 1, Task("sum", 100, -200.0, (-200.0,)),
                                    "gymnax's Pendulum-v1 (Gymnasium's swing-up), one agent"),

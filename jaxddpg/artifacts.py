@@ -18,6 +18,7 @@ import jax
 import numpy as np
 from flax import serialization
 
+from envs.registry import Task
 from jaxddpg.config import Config
 from jaxddpg.episodes import moving_average
 
@@ -119,17 +120,18 @@ def config_from_dict(d: dict) -> Config:
     return Config(**{**d, "hidden": tuple(d.get("hidden", Config.hidden))})
 
 
-def write_scores_csv(path: Path, scores: np.ndarray, lengths: np.ndarray, returns: np.ndarray, window: int) -> None:
-    """One row per episode: its score under the run's rule and that score's ``window``-episode
-    average (what decides solving), the max and the mean over agents of their returns
-    (returns: (episodes, agents)), and its length in env steps."""
+def write_scores_csv(path: Path, scores: np.ndarray, lengths: np.ndarray, returns: np.ndarray, task: Task) -> None:
+    """One row per episode: its score under the run's rule and that score's window average
+    (what decides solving), the max and the mean over agents of their returns (returns:
+    (episodes, agents)), each of a competitive task's teams' scores, and its length in env steps."""
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["episode", "score", "avg100", "score_max", "score_mean", "length"])
+    teams = task.team_scores(returns)
+    w.writerow(["episode", "score", "avg100", "score_max", "score_mean", *(f"score_{t}" for t in teams), "length"])
     returns = np.asarray(returns, np.float32)
-    rows = zip(scores, moving_average(scores, window), returns.max(-1), returns.mean(-1), lengths)
-    for i, (s, a, hi, mean, n) in enumerate(rows, start=1):
-        w.writerow([i, f"{s:.4f}", f"{a:.4f}", f"{hi:.4f}", f"{mean:.4f}", int(n)])
+    columns = (scores, moving_average(scores, task.window), returns.max(-1), returns.mean(-1), *teams.values())
+    for i, (row, n) in enumerate(zip(zip(*columns), lengths), start=1):
+        w.writerow([i, *(f"{v:.4f}" for v in row), int(n)])
     atomic_write(path, buf.getvalue())
 
 

@@ -83,7 +83,8 @@ def greedy_summary(score: np.ndarray, step: np.ndarray, task: Task, seconds_at) 
 def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, seconds_at,
               greedy: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[dict, np.ndarray, np.ndarray]:
     """One run's summary (what results.json and a sweep's summary.csv hold), its episode
-    scores and lengths. ``log``: one run's StepLog (steps, ...); ``seconds_at(step)``: the
+    scores and lengths; a competitive task's teams get their own window averages
+    (``final_avg100_<team>``, ``max_avg100_<team>``). ``log``: one run's StepLog (steps, ...); ``seconds_at(step)``: the
     wall-clock from the start to env step ``step`` (``RunResult.seconds_at``); greedy: the
     run's (scores, steps) of its greedy evaluations (``greedy_summary``)."""
     scores, lengths = episodes(log.done, log.score, log.length)
@@ -96,6 +97,11 @@ def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, se
     if task.target is not None:  # the same returns judged by the Udacity rule and the write-up's
         returns = episode_returns(log)
         by_rule = {f"solved_episode_{rule}": solved_episode(rule_scores(returns, rule), task) for rule in ("max", "mean")}
+    teams = {}
+    for name, team in task.team_scores(episode_returns(log)).items():  # a competitive task's sides, apart
+        team_avg = moving_average(team, task.window)
+        teams |= {f"final_avg100_{name}": round(float(team_avg[-1]), 4) if len(team_avg) else None,
+                  f"max_avg100_{name}": round(float(team_avg.max()), 4) if len(team_avg) else None}
     summary = {
         "solved_episode": solved,
         **by_rule,
@@ -103,6 +109,7 @@ def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, se
         "episodes": int(len(scores)),
         "final_avg100": round(float(avg[-1]), 4) if len(avg) else None,
         "max_avg100": round(float(avg.max()), 4) if len(avg) else None,
+        **teams,
         "post_solve_stability": post_solve_stability(scores, task),
         "env_steps": int(env_steps),
         "wall_seconds": round(wall, 2),

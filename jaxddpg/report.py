@@ -33,10 +33,17 @@ def _estimates(name: str, point, low, high) -> dict:
     return {name: point, f"{name}_low": low, f"{name}_high": high}
 
 
+def _teams(runs: list[dict]) -> list[str]:
+    """The teams a competitive task scored apart in these runs."""
+    prefix = "final_avg100_"
+    return list(dict.fromkeys(k[len(prefix):] for r in runs for k in r if k.startswith(prefix)))
+
+
 def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
     """One row per distinct setting of ``keys``: runs, solve rate, Kaplan-Meier medians of
     episodes and seconds to solve with 95% intervals, IQMs of the final and best 100-episode
-    averages with 95% bootstrap intervals, and the censored medians and quartiles."""
+    averages (and of each competitive team's final one) with 95% bootstrap intervals, and the
+    censored medians and quartiles."""
     out: dict[tuple, list[dict]] = {}
     for r in rows:
         out.setdefault(tuple(r[k] for k in keys), []).append(r)
@@ -56,6 +63,8 @@ def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
             **_estimates("km_median_seconds", km_secs.median, km_secs.median_low, km_secs.median_high),
             **_estimates("iqm_final_avg100", *iqm_interval([r["final_avg100"] for r in runs])),
             **_estimates("iqm_max_avg100", *iqm_interval([r["max_avg100"] for r in runs])),
+            **{k: v for team in _teams(runs) for k, v in _estimates(f"iqm_final_avg100_{team}", *iqm_interval(
+                [r.get(f"final_avg100_{team}") for r in runs])).items()},
             "median_episodes": eps["median"], "q25_episodes": eps["q25"], "q75_episodes": eps["q75"],
             "median_seconds": secs["median"],
             "median_final_avg100": _median([r["final_avg100"] for r in runs]),

@@ -149,7 +149,7 @@ def _write_results(out: Path, c: Config, args: Args, result, age: float | None) 
                "config": artifacts.config_dict(c)}
     if age is not None and summary["seconds_to_solve"] is not None and not result.resumed_from:  # one process start to solve
         summary["process_seconds_to_solve"] = round(age + summary["seconds_to_solve"], 2)
-    artifacts.write_scores_csv(out / "scores.csv", scores, lengths, episode_returns(result.log_of(0)), task.window)
+    artifacts.write_scores_csv(out / "scores.csv", scores, lengths, episode_returns(result.log_of(0)), task)
     solved = summary["solved_episode"]
     title = f"jaxddpg {c.algorithm} on {c.env}, seed {args.seed}: " + (f"solved at episode {solved}" if solved else "not solved")
     report.plot_scores(out / "scores.png", scores, title, task)

@@ -1,8 +1,10 @@
-"""Other projects' envs through the multi-agent Env contract (JaxMARL's MPE simple_spread,
+"""Other projects' envs through the multi-agent Env contract (JaxMARL's MPE scenarios,
 gymnax's Pendulum-v1 and Brax's MuJoCo envs as one agent) and the registry's own options per
 env. Every algorithm trains on MPE in tests/test_guarantees.py; here each one's training
 program is traced on a one-agent and a three-agent env, and every env's with the default
 algorithm."""
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -53,7 +55,7 @@ def test_the_adapter_follows_the_multi_agent_env_contract():
         env.step(env.reset(jax.random.PRNGKey(0)), jnp.zeros((2, 5)))
 
 
-def test_simple_reference_moves_and_talks_and_an_mpe_of_unequal_agents_is_refused():
+def test_simple_reference_moves_and_talks_and_an_mpe_of_unequal_actions_is_refused():
     env = registry.make("jaxmarl/MPE_simple_reference_v3")
     assert (env.num_agents, env.observation_size, env.action_size, env.max_steps) == (2, 21, 15, 25)
     assert ENVS["jaxmarl/MPE_simple_reference_v3"].num_agents == 2
@@ -62,8 +64,37 @@ def test_simple_reference_moves_and_talks_and_an_mpe_of_unequal_agents_is_refuse
     s = env.step(s, talk)
     assert s.obs.shape == (2, 21) and s.reward.shape == (2,) and np.all(np.asarray(s.reward) <= 0)
     assert np.all(np.asarray(s.pipeline_state.world.c)[:, 0] > np.asarray(s.pipeline_state.world.c)[:, 1])  # (a+1)/2: 1 > 0.5
-    with pytest.raises(ValueError, match=r"jaxmarl/MPE_simple_tag_v3: its agents observe or act with different sizes"):
-        MPE("MPE_simple_tag_v3")
+    with pytest.raises(ValueError, match=r"jaxmarl/MPE_simple_speaker_listener_v4: its agents act with different sizes \[\(3,\), \(5,\)\]"):
+        MPE("MPE_simple_speaker_listener_v4")
+
+
+@pytest.mark.parametrize("name, sizes", [("MPE_simple_tag_v3", (16, 16, 16, 14)), ("MPE_simple_adversary_v3", (8, 10, 10))])
+def test_competitive_mpe_pads_the_shorter_observations_and_scores_jaxmarls_teams_apart(name, sizes):
+    env, task = registry.make(f"jaxmarl/{name}"), ENVS[f"jaxmarl/{name}"].task
+    inner = env._env
+    assert [list(agents) for _, agents in task.teams] == [[inner.agents.index(a) for a in side]
+                                                          for side in (inner.adversaries, inner.good_agents)]
+    s = env.reset(jax.random.PRNGKey(0))
+    own, _ = inner.reset(jax.random.split(jax.random.PRNGKey(0))[0])
+    assert s.obs.shape == (len(sizes), max(sizes))
+    for i, (a, n) in enumerate(zip(inner.agents, sizes)):
+        np.testing.assert_array_equal(np.asarray(s.obs[i, :n]), np.asarray(own[a]))
+        assert np.all(np.asarray(s.obs[i, n:]) == 0)
+    returns = np.array([[1.0, 2.0, 3.0, 10.0][:len(sizes)]])
+    first = [returns[0, i] for i in task.teams[0][1]]
+    assert float(task.episode_score(jnp.asarray(returns))[0]) == pytest.approx(np.mean(first))  # the first team's score
+    assert {k: v.tolist() for k, v in task.team_scores(returns).items()} == {
+        team: [float(np.mean(returns[0, list(agents)]))] for team, agents in task.teams}
+
+
+def test_simple_tag_pays_every_chaser_for_a_catch_and_charges_the_runner():
+    env = registry.make("jaxmarl/MPE_simple_tag_v3")
+    s = env.reset(jax.random.PRNGKey(0))
+    world = s.pipeline_state.world
+    caught = world.replace(p_pos=world.p_pos.at[0].set(world.p_pos[3]))  # adversary_0 on the runner
+    s = env.step(s.replace(pipeline_state=s.pipeline_state.replace(world=caught)), -jnp.ones((4, 5)))  # no forces
+    np.testing.assert_array_equal(np.asarray(s.reward)[:3], 10.0)  # JaxMARL's shared chasers' reward
+    assert float(s.reward[3]) <= -10.0
 
 
 def test_actions_move_the_agents_the_way_jaxmarl_decodes_them():
@@ -150,3 +181,29 @@ def test_every_algorithms_training_traces_on_one_and_three_agents_and_every_envs
     carry, log = jax.eval_shape(make_train(c), jax.random.PRNGKey(0))
     assert carry.replay.data.obs.shape[1:] == (spec.num_agents, spec.observation_size)
     assert log.score.shape == (c.total_steps, c.num_envs) and log.metrics["critic_loss"].shape[0] == c.total_steps
+
+
+def test_a_competitive_runs_summary_scores_csv_and_aggregate_keep_each_teams_average(tmp_path):
+    from types import SimpleNamespace
+
+    from jaxddpg import report
+    from jaxddpg.artifacts import write_scores_csv
+    from jaxddpg.episodes import summarise
+
+    task = dataclasses.replace(ENVS["jaxmarl/MPE_simple_tag_v3"].task, window=2)
+    done = np.zeros((9, 1), bool)
+    done[2::3] = True  # 3 episodes, (steps, envs)
+    returns = np.zeros((9, 1, 4), np.float32)
+    returns[2::3, 0] = [[10, 10, 10, -10], [0, 0, 0, -1], [20, 20, 20, -25]]  # the chasers share one reward
+    log = SimpleNamespace(done=done, score=np.asarray(task.episode_score(jnp.asarray(returns))), length=np.full((9, 1), 3),
+                          returns=returns, updated=np.zeros(9, bool), metrics={})
+    summary, scores, lengths = summarise(log, task, 9, 1.0, 0.0, lambda s: s)
+    np.testing.assert_array_equal(scores, [10, 0, 20])  # the episode score is the first team's
+    assert (summary["final_avg100"], summary["final_avg100_adversaries"], summary["final_avg100_agents"]) == (10.0, 10.0, -13.0)
+    assert (summary["max_avg100_adversaries"], summary["max_avg100_agents"]) == (10.0, -5.5)
+    write_scores_csv(tmp_path / "scores.csv", scores, lengths, returns[done], task)
+    rows = (tmp_path / "scores.csv").read_text().splitlines()
+    assert rows[0] == "episode,score,avg100,score_max,score_mean,score_adversaries,score_agents,length"
+    assert rows[3] == "3,20.0000,10.0000,20.0000,8.7500,20.0000,-25.0000,3"
+    agg, = report.aggregate([dict(summary, setting="a", seed=i, diverged_step=None) for i in range(3)], ["setting"])
+    assert agg["iqm_final_avg100_agents"] == -13.0 and agg["iqm_final_avg100_adversaries"] == 10.0
