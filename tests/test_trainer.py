@@ -144,34 +144,6 @@ def test_the_runner_vmaps_a_devices_runs_as_on_accelerators(width, runs, slots):
     assert not np.allclose(one.log.metrics["critic_loss"][0], one.log.metrics["critic_loss"][-1])  # distinct runs, in order
 
 
-def test_an_env_state_holding_empty_arrays_runs_chunk_after_chunk_on_every_device(monkeypatch):
-    """XLA hands a program's zero-size outputs back replicated (Brax's mjx state holds
-    several); the runner puts them back on the runs' sharding, so the next chunk takes them.
-    The env registered under the tiny config's name gets its own programs, not those of the
-    tiny config that earlier tests ran in this process."""
-    import dataclasses
-
-    from envs import registry
-    from envs.tennis import MAX_STEPS, Tennis, Wrapper
-
-    class WithEmpty(Wrapper):
-        def reset(self, rng):
-            s = self.env.reset(rng)
-            return s.replace(info={**s.info, "empty": jnp.zeros((0, 3))})
-
-        def step(self, state, action):
-            s = self.env.step(state, action)
-            return s.replace(info={**s.info, "empty": state.info["empty"]})
-
-    def make(max_steps, ball_velocity_bug=True):
-        return WithEmpty(Tennis(ball_velocity_bug=ball_velocity_bug, max_steps=max_steps or MAX_STEPS))
-
-    monkeypatch.setitem(registry.ENVS, "tennis", dataclasses.replace(registry.ENVS["tennis"], make=make))
-    r = run(TINY, jax.random.split(jax.random.PRNGKey(0), 2), progress=False, stop_when_solved=False)
-    assert r.layout.devices == 2 and r.env_steps == TINY.total_steps  # 3 chunks
-    assert r.carry.env_state.info["empty"].shape == (2, TINY.num_envs, 0, 3)
-
-
 def test_episode_bookkeeping_matches_the_host_side_summary():
     c = TINY.replace(total_steps=2500, learning_starts=2500)  # random play: many short episodes
     carry, log = jax.jit(make_train(c))(jax.random.PRNGKey(0))
