@@ -15,6 +15,11 @@ at each of its ``EVALS`` evaluations (PPO through its ``policy_params_fn``, SAC 
 checkpoint hook it offers instead) and scored after training, off the clock; jaxddpg's own
 greedy evaluation after each chunk stays on its clock.
 
+``brax_peer`` also trains them on Brax's own MuJoCo envs (``env="brax/reacher"``: the env
+``envs.brax`` wraps, with the registry's episode length), scored by the same greedy
+evaluation of the env jaxddpg trains on: the rows ``benchmarks.suite`` puts beside its Brax
+cells.
+
 No JaxMARL IPPO or MAPPO runs here: JaxMARL ships them as scripts in its repository, not in
 the pip package, so none is installable. Writes benchmarks/results/peers.json: the learners
 this run trained (``--peers``), and those of the file's earlier run with the same seeds that
@@ -42,14 +47,13 @@ import numpy as np  # noqa: E402
 
 from benchmarks.common import count, machine, read, table, write  # noqa: E402
 from envs.adapters.brax import TennisJoint, device_put_replicated_shim  # noqa: E402
+from envs import registry  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
-from envs.tennis import Tennis  # noqa: E402
 from jaxddpg import greedy  # noqa: E402
 from jaxddpg.config import FAST, Config  # noqa: E402
 from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
-TASK = ENVS["tennis"].task
 BUDGETS = {"ppo": 2_250_000, "sac": 75_000, "jaxddpg-fast": 90_000, "jaxddpg": 85_000}  # ~100-120 s each on 2 cores
 EVALS = 12
 EPISODES = 100
@@ -63,17 +67,31 @@ SAC = dict(episode_length=1000, num_envs=32, batch_size=256, learning_rate=6e-4,
 _SCORERS: dict = {}
 
 
-def greedy_score(make_policy, params, key) -> float:
-    """The Udacity score of the joint policy, averaged over ``EPISODES`` fresh serves (one
-    compiled evaluation per policy factory)."""
-    if id(make_policy) not in _SCORERS:
+def greedy_score(make_policy, params, key, env: str = "tennis", episodes: int = EPISODES) -> float:
+    """The env's task score of the joint policy (Tennis: the Udacity score), averaged over
+    ``episodes`` fresh episodes of the env jaxddpg trains on (one compiled evaluation per
+    policy factory and env)."""
+    entry = ENVS[env]
+    if (id(make_policy), env) not in _SCORERS:
         def score(params, keys):
             inference = make_policy(params, deterministic=True)
-            policy = lambda obs: inference(obs.reshape(obs.shape[0], -1), keys[0])[0].reshape(obs.shape[0], 2, -1)
-            return jnp.mean(greedy.play(Tennis(), TASK, policy, keys)[0])
+            policy = lambda obs: inference(obs.reshape(obs.shape[0], -1), keys[0])[0].reshape(obs.shape[0], entry.num_agents, -1)
+            return jnp.mean(greedy.play(registry.make(env), entry.task, policy, keys)[0])
 
-        _SCORERS[id(make_policy)] = jax.jit(score)
-    return float(_SCORERS[id(make_policy)](params, jax.random.split(key, EPISODES)))
+        _SCORERS[(id(make_policy), env)] = jax.jit(score)
+    return float(_SCORERS[(id(make_policy), env)](params, jax.random.split(key, episodes)))
+
+
+def brax_environment(env: str):
+    """What Brax's trainers step for jaxddpg's ``env``, and its episode length: the joint
+    Tennis view, or Brax's own env (the one ``envs.brax`` wraps) with the registry's limit."""
+    if env == "tennis":
+        return TennisJoint(), PPO["episode_length"]
+    if not env.startswith("brax/"):
+        raise ValueError(f"env {env!r}: Brax's trainers run here on tennis or a brax/ env")
+    from envs.brax import _load
+
+    return _load(env.removeprefix("brax/"))[0], registry.make(env).max_steps
 
 
 @contextlib.contextmanager
@@ -92,12 +110,14 @@ def sac_params_hook(record):
         sac.checkpoint = saved
 
 
-def brax_peer(name: str, seed: int, budget: int) -> dict:
-    """Trains Brax's PPO or SAC with its parameters copied to the host at each of its
-    evaluations (with the time), then scores each copy greedily, so scoring is not on the clock."""
+def brax_peer(name: str, seed: int, budget: int, env: str = "tennis", episodes: int = EPISODES) -> dict:
+    """Trains Brax's PPO or SAC on ``env`` with its parameters copied to the host at each of
+    its evaluations (with the time), then scores each copy greedily over ``episodes``
+    episodes, so scoring is not on the clock."""
     from brax.training.agents.ppo import train as ppo
     from brax.training.agents.sac import train as sac
 
+    environment, length = brax_environment(env)
     start, timeline, snapshots = time.perf_counter(), [], []
     key = jax.random.PRNGKey(10_000 + seed)
 
@@ -110,14 +130,17 @@ def brax_peer(name: str, seed: int, budget: int) -> dict:
 
     with device_put_replicated_shim():
         if name == "ppo":
-            make_policy, params, _ = ppo.train(environment=TennisJoint(), num_timesteps=budget, num_evals=EVALS, seed=seed,
-                                               progress_fn=progress, policy_params_fn=lambda s, _, p: record(s, p), **PPO)
+            make_policy, params, _ = ppo.train(environment=environment, num_timesteps=budget, num_evals=EVALS, seed=seed,
+                                               progress_fn=progress, policy_params_fn=lambda s, _, p: record(s, p),
+                                               **(PPO | {"episode_length": length}))
         else:
             with sac_params_hook(record):
-                make_policy, params, _ = sac.train(environment=TennisJoint(), num_timesteps=budget, num_evals=EVALS,
-                                                   seed=seed, progress_fn=progress, checkpoint_logdir="unused", **SAC)
+                make_policy, params, _ = sac.train(environment=environment, num_timesteps=budget, num_evals=EVALS,
+                                                   seed=seed, progress_fn=progress, checkpoint_logdir="unused",
+                                                   **(SAC | {"episode_length": length}))
     wall = round(time.perf_counter() - start, 2)
-    timeline += [{"env_steps": s, "seconds": t, "greedy_score": greedy_score(make_policy, p, key)} for s, t, p in snapshots]
+    timeline += [{"env_steps": s, "seconds": t, "greedy_score": greedy_score(make_policy, p, key, env, episodes)}
+                 for s, t, p in snapshots]
     timeline.sort(key=lambda t: (t["seconds"], "greedy_score" in t))
     return {"seed": seed, "wall_seconds": wall, "timeline": timeline}
 

@@ -9,9 +9,11 @@ of each seed's policy (the model cards report a deterministic policy's mean retu
 Kaplan-Meier median env steps and wall seconds to the first greedy return at or above the
 threshold (seeds that never reach it censored at the budget; the seconds are those of the
 whole run set, its seeds sharing the cores, compile included); and the anchor's own number
-and source. Writes benchmarks/results/suite.json and a table.
+and source, or, where the anchor is a peer trained here (Brax's own trainers on Brax's
+envs), the peer's same measures, each seed trained alone. Writes
+benchmarks/results/suite.json and a table.
 
-    python -m benchmarks.suite [--seeds 8] [--long 10] [--cells pendulum-td3 pendulum-sac ...]
+    python -m benchmarks.suite [--seeds 8] [--long 10] [--cells pendulum-td3 reacher-sac ...] [--total-steps N]
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks.common import count, read, table, write  # noqa: E402
+from envs.registry import ENVS  # noqa: E402
 from jaxddpg import Config  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 from jaxddpg.stats import iqm_interval, kaplan_meier  # noqa: E402
@@ -40,12 +43,15 @@ EVALUATIONS = 20
 @dataclass(frozen=True)
 class Cell:
     """One row: ``config`` is the published run's hyperparameters in jaxddpg's fields (its
-    budget as total_steps); ``anchor``: its published number as printed, ``source``: where."""
+    budget as total_steps); ``anchor``: its published number as printed, ``source``: where;
+    ``peer``: Brax's trainer ("sac" or "ppo", ``benchmarks.peers``) trained on the same env,
+    budget, seeds and machine, whose measured row stands beside ours as the anchor."""
 
     config: Config
     threshold: float
     anchor: str
     source: str
+    peer: str | None = None
 
 
 # SB3's defaults (TD3 and SAC: batch 256, tau 0.005, one update per env step) under the RL
@@ -63,34 +69,74 @@ CELLS = {
                                    **{k: v for k, v in _SB3.items() if k not in ("tau", "norm")}), -200.0,
                             "none published", "budget and settings: RL Zoo hyperparams/crossq.yml, Pendulum-v1"),
 }
+# Brax's MuJoCo envs: SB3's SAC defaults (lr 3e-4, batch 256, tau 0.005, 256-256) against Brax's
+# own sac.train (benchmarks.peers: its settings, the registry's episode length) on the same
+# seeds, budget and machine; the thresholds are Gymnasium's v5 registrations.
+_SB3_SAC = dict(algorithm="sac", batch_size=256, tau=0.005, norm="none", grad_clip=0.0, lr_actor=3e-4, lr_critic=3e-4,
+                hidden=(256, 256), buffer_size=200_000, learning_starts=1000, alpha_init=1.0)
+CELLS |= {
+    f"{env}-sac": Cell(Config(env=f"brax/{env}", total_steps=steps, **_SB3_SAC), ENVS[f"brax/{env}"].task.target,
+                       "Brax sac.train, timed here", "brax.training.agents.sac (benchmarks/peers.py)", peer="sac")
+    for env, steps in (("reacher", 20_000), ("inverted_double_pendulum", 20_000), ("halfcheetah", 50_000))
+}
+
+
+def _reaching(final: list[float], first: list[tuple[int, float] | None], total_steps: int, wall: list[float]) -> dict:
+    """The IQM [95%] of the final greedy returns, and the Kaplan-Meier median env steps and
+    seconds to the threshold over seeds (``first``: each seed's (env step, seconds) at its
+    first greedy return at or above it, None: censored at the budget and its ``wall``)."""
+    reached = [f is not None for f in first]
+    steps = kaplan_meier([f[0] if f else total_steps for f in first], reached)
+    seconds = kaplan_meier([f[1] if f else w for f, w in zip(first, wall)], reached)
+    return {"final_greedy": final, "first_step_at_threshold": [f and f[0] for f in first],
+            "final_iqm": iqm_interval(final)._asdict(), "reached": int(sum(reached)), "km_median_steps": steps.median,
+            "km_median_seconds": seconds.median}
 
 
 def measure(cell: Cell, seeds: int, total_steps: int) -> dict:
-    """Trains ``seeds`` seeds of the cell's config for ``total_steps`` env steps."""
+    """Trains ``seeds`` seeds of the cell's config for ``total_steps`` env steps, then the
+    cell's peer on the same seeds and budget."""
     c = cell.config.replace(total_steps=total_steps, chunk_steps=total_steps // EVALUATIONS, eval_episodes=EVAL_EPISODES)
     r = run(c, np.stack([jax.random.PRNGKey(s) for s in range(seeds)]), progress=True, stop_when_solved=False)
-    final = [float(x) for x in r.greedy_score[:, -1]]
     first = []
     for i in range(seeds):
         hit = np.nonzero(r.greedy_score[i] >= cell.threshold)[0]
-        first.append(int(r.greedy_step[i, hit[0]]) if len(hit) else None)
-    reached = [s is not None for s in first]
-    steps = kaplan_meier([s if s is not None else total_steps for s in first], reached)
-    seconds = kaplan_meier([r.seconds_at(s) if s is not None else r.wall_seconds for s in first], reached)
-    final_iqm = iqm_interval(final)
-    return {"total_steps": total_steps, "seeds": seeds, "final_greedy": final, "first_step_at_threshold": first,
-            "final_iqm": final_iqm._asdict(), "reached": int(sum(reached)), "km_median_steps": steps.median,
-            "km_median_seconds": seconds.median, "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
-            "env_steps_per_second_per_run": total_steps / max(r.wall_seconds - r.compile_seconds, 1e-9)}
+        first.append((int(r.greedy_step[i, hit[0]]), float(r.seconds_at(int(r.greedy_step[i, hit[0]])))) if len(hit) else None)
+    out = {"total_steps": total_steps, "seeds": seeds,
+           **_reaching([float(x) for x in r.greedy_score[:, -1]], first, total_steps, [r.wall_seconds] * seeds),
+           "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
+           "env_steps_per_second_per_run": total_steps / max(r.wall_seconds - r.compile_seconds, 1e-9)}
+    if cell.peer:
+        from benchmarks.peers import brax_peer
+
+        runs = [brax_peer(cell.peer, seed, total_steps, c.env, EVAL_EPISODES) for seed in range(seeds)]
+        scored = [[t for t in p["timeline"] if "greedy_score" in t] for p in runs]
+        hits = [next(((t["env_steps"], t["seconds"]) for t in ts if t["greedy_score"] >= cell.threshold), None) for ts in scored]
+        out["peer"] = {"trainer": cell.peer, **_reaching([ts[-1]["greedy_score"] for ts in scored], hits, total_steps,
+                                                         [p["wall_seconds"] for p in runs]), "runs": runs}
+    return out
+
+
+def _shown(v, fmt: str) -> str:
+    return "-" if v is None else fmt.format(v)
+
+
+def _iqm(m: dict) -> str:
+    """IQM [low, high]: whole numbers from 100 up, else 3 significant digits."""
+    f = lambda v: "-" if v is None else f"{v:.0f}" if abs(v) >= 100 else f"{v:.3g}"
+    iq = m["final_iqm"]
+    return f"{f(iq['value'])} [{f(iq['low'])}, {f(iq['high'])}]"
 
 
 def row(name: str, cell: Cell, m: dict) -> list:
-    iq = m["final_iqm"]
-    shown = lambda v, fmt: "-" if v is None else fmt.format(v)
-    return [cell.config.env, cell.config.algorithm, f"{m['total_steps']:,}", f"{m['seeds']}",
-            f"{shown(iq['value'], '{:.0f}')} [{shown(iq['low'], '{:.0f}')}, {shown(iq['high'], '{:.0f}')}]",
-            f"{m['reached']}/{m['seeds']}", shown(m["km_median_steps"], "{:,.0f}"), shown(m["km_median_seconds"], "{:.0f}"),
-            cell.anchor if m["total_steps"] == cell.config.total_steps else "-", cell.source]
+    anchor = cell.anchor if m["total_steps"] == cell.config.total_steps else "-"
+    if "peer" in m:  # a peer timed here: its own measured numbers
+        p = m["peer"]
+        anchor = (f"Brax {p['trainer']}: {_iqm(p)}, {p['reached']}/{m['seeds']} reach it, KM median "
+                  f"{_shown(p['km_median_seconds'], '{:.0f}')} s")
+    return [cell.config.env, cell.config.algorithm, f"{m['total_steps']:,}", f"{m['seeds']}", _iqm(m),
+            f"{m['reached']}/{m['seeds']}", _shown(m["km_median_steps"], "{:,.0f}"), _shown(m["km_median_seconds"], "{:.0f}"),
+            anchor, cell.source]
 
 
 def main() -> None:
@@ -98,11 +144,16 @@ def main() -> None:
     parser.add_argument("--seeds", type=count, default=8)
     parser.add_argument("--long", type=count, default=None, help="also run each cell at this many times its budget")
     parser.add_argument("--cells", nargs="+", choices=list(CELLS), default=list(CELLS))
+    parser.add_argument("--total-steps", type=count, default=None,
+                        help="run each cell at this many env steps instead of its budget (a look, not a row beside the anchor)")
     args = parser.parse_args()
+    if args.total_steps is not None and args.total_steps < EVALUATIONS:
+        parser.error(f"--total-steps {args.total_steps}: must be >= {EVALUATIONS}, one chunk per evaluation")
     results = (read("suite") or {}).get("cells", {})  # the cells and budgets this run does not measure are kept
     for name in args.cells:
         cell = CELLS[name]
-        for budget in [cell.config.total_steps] + ([cell.config.total_steps * args.long] if args.long else []):
+        base = args.total_steps or cell.config.total_steps
+        for budget in [base] + ([base * args.long] if args.long else []):
             results[f"{name}@{budget}"] = {"cell": name, **measure(cell, args.seeds, budget)}
             print(row(name, cell, results[f"{name}@{budget}"]), flush=True)
             write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})  # after each cell: a stopped run keeps them
