@@ -113,7 +113,7 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def text_table(rows: list[dict], columns: list[str]) -> str:
-    cells = [[_number(r[c]) for c in columns] for r in rows]
+    cells = [[_number(r.get(c)) for c in columns] for r in rows]  # a column some rows lack (another env's teams): "-"
     widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
     line = lambda items: "  ".join(s.rjust(w) for s, w in zip(items, widths))
     return "\n".join([line(columns), line(["-" * w for w in widths]), *map(line, cells)])

@@ -264,8 +264,10 @@ def sweep(args: Args) -> list[dict]:
     if jax.process_index() == 0:
         _write_outputs(Path(out), rows, scores, table, swept, args.preset)
     print(f"\n{runs} runs in {len(groups)} compiled group(s)")
+    teams = [k for k in dict.fromkeys(k for r in table for k in r)  # a competitive task's sides, apart
+             if k.startswith("iqm_final_avg100_") and not k.endswith(("_low", "_high"))]
     print(report.text_table(report.with_intervals(table), swept + [
-        "runs", "solved", "km_median_episodes", "km_median_seconds", "iqm_final_avg100", "iqm_max_avg100", "diverged"]))
+        "runs", "solved", "km_median_episodes", "km_median_seconds", "iqm_final_avg100", "iqm_max_avg100", *teams, "diverged"]))
     print("Kaplan-Meier medians (unsolved runs censored at their last episode) and interquartile means, "
           "with 95% intervals in brackets")
     for r in rows:

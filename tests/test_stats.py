@@ -57,6 +57,7 @@ def test_the_aggregate_reports_survival_medians_and_iqms_with_intervals(tmp_path
     shown = report.with_intervals([agg])[0]
     assert shown["km_median_episodes"].startswith("200 [") and "km_median_episodes_low" not in shown
     assert report.text_table([{"episodes": 6995.0, "seconds": 33.48}], ["episodes", "seconds"]).split()[-2:] == ["6995", "33.5"]
+    assert report.text_table([{"a": 1}, {}], ["a"]).split()[-1] == "-"  # a column another env's rows lack
     report.plot_survival(tmp_path / "survival.png", ["a"], {"a": rows})
     assert (tmp_path / "survival.png").stat().st_size > 0
 
