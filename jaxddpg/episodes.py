@@ -84,9 +84,10 @@ def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, se
               greedy: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[dict, np.ndarray, np.ndarray]:
     """One run's summary (what results.json and a sweep's summary.csv hold), its episode
     scores and lengths; a competitive task's teams get their own window averages
-    (``final_avg100_<team>``, ``max_avg100_<team>``). ``log``: one run's StepLog (steps, ...); ``seconds_at(step)``: the
-    wall-clock from the start to env step ``step`` (``RunResult.seconds_at``); greedy: the
-    run's (scores, steps) of its greedy evaluations (``greedy_summary``)."""
+    (``final_avg100_<team>``, ``max_avg100_<team>``). ``log``: one run's StepLog (steps,
+    ...); ``seconds_at(step)``: the wall-clock from the start to env step ``step``
+    (``RunResult.seconds_at``); greedy: the run's (scores, steps) of its greedy evaluations
+    (``greedy_summary``)."""
     scores, lengths = episodes(log.done, log.score, log.length)
     avg = moving_average(scores, task.window) if len(scores) else np.zeros(0)
     solved = solved_episode(scores, task)
