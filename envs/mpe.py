@@ -10,9 +10,9 @@ The adapter is thin: JaxMARL's own scenario (``jaxmarl.make``) steps the world; 
 per-agent dicts become (agents, ...) arrays, an agent whose observation is shorter than the
 longest (simple_tag's runner, simple_adversary's adversary) gets zeros after its own, and an
 action in [-1, 1]^A is mapped to JaxMARL's [0, 1]^A (the no-op, left, right, down and up
-forces, then any communication channels) by (a + 1) / 2. Episodes are truncated after ``max_steps`` (25, JaxMARL's default)
-and never terminate, so the learner always bootstraps. Needs the ``jaxmarl`` extra
-(``pip install "jaxddpg[jaxmarl]"``).
+forces, then any communication channels) by (a + 1) / 2. Episodes are truncated after
+``max_steps`` (25, JaxMARL's default) and never terminate, so the learner always
+bootstraps. Needs the ``jaxmarl`` extra (``pip install "jaxddpg[jaxmarl]"``).
 """
 from __future__ import annotations
 
