@@ -27,7 +27,13 @@ from jaxddpg import AGENTS, Config  # noqa: E402
 from jaxddpg.report import plot_solve_distribution  # noqa: E402
 
 PUBLISHED = {"ddpg": "746 (8 runs)", "ddpg-independent": "3448 (1 of 3 solved)", "maddpg": "1342 (19 runs)",
-             "td3": "441 (2 runs)"}
+             "td3": "441 (2 runs)", "sac": "~1462 (1 run)"}
+"""Median episodes to solve that public Tennis solutions reported, per family."""
+
+
+def published(algorithm: str) -> str:
+    """The published median for ``algorithm``, or "none found" (MASAC, CrossQ: no public Tennis run)."""
+    return PUBLISHED.get(algorithm, "none found")
 
 
 def main() -> None:
@@ -46,7 +52,7 @@ def main() -> None:
         iqr = summary["iqr_episodes"]
         rows.append([name, f"{summary['solved']}/{summary['seeds']}", fmt(summary["median_episodes"]),
                      f"{fmt(iqr[0])} to {'unsolved' if iqr[1] is None else fmt(iqr[1])}", fmt(summary["median_seconds_to_solve"]),
-                     f"{summary['env_steps_per_second']:.0f}", PUBLISHED[name]])
+                     f"{summary['env_steps_per_second']:.0f}", published(name)])
         print(rows[-1], flush=True)
     write("algorithms", {"total_steps": args.total_steps, "max_episodes": args.max_episodes, "algorithms": results})
     plot_solve_distribution(RESULTS / "algorithms.png", list(results),

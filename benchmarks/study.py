@@ -10,9 +10,10 @@ setting trains one run of its config alone on one core (seed 0, --rate-steps env
 chunks of 5,000, compile excluded), its env steps/s over the chunks after the first is taken
 as the run's rate throughout, and each run of the study is put at ``solve_step / rate``
 seconds, censored at ``env_steps / rate`` when unsolved; the Kaplan-Meier median of those is
-the column. Writes benchmarks/results/study.json.
+the column. Writes benchmarks/results/study.json (``--name``: another file, for another sweep).
 
     python -m benchmarks.study [--study benchmarks/results/study] [--rate-steps 20000] [--rates study.json]
+                               [--name study]
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.algorithms import PUBLISHED  # noqa: E402
+from benchmarks.algorithms import published  # noqa: E402
 from benchmarks.common import RESULTS, count, table, write  # noqa: E402
 from jaxddpg import Config  # noqa: E402
 from jaxddpg.artifacts import config_from_dict  # noqa: E402
@@ -79,6 +80,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--study", type=Path, default=RESULTS / "study")
     parser.add_argument("--rate-steps", type=count, default=20_000)
+    parser.add_argument("--name", default="study", help="the results file: benchmarks/results/NAME.json")
     parser.add_argument("--rates", type=Path, help="take each setting's lone-run env steps/s from this earlier "
                         "benchmarks/results/study.json instead of timing them again (to refresh the table as groups finish)")
     args = parser.parse_args()
@@ -87,7 +89,8 @@ def main() -> None:
     spec = json.loads((args.study / "sweep.json").read_text())
     base = config_from_dict(spec["base"])
     rows = study_rows(args.study)
-    settings = [(a, r) for a in spec["grid"]["algorithm"] for r in spec["grid"]["replay"]]
+    grid = spec["grid"]  # a sweep of some algorithms over one replay (--grid algorithm=...) names no replay
+    settings = [(a, r) for a in grid.get("algorithm", [base.algorithm]) for r in grid.get("replay", [base.replay])]
     earlier, rate_steps, rates_timed = {}, args.rate_steps, None  # None: timed in this run
     if args.rates:
         before = json.loads(args.rates.read_text())
@@ -111,9 +114,9 @@ def main() -> None:
                         "km_median_seconds_alone_low": km.median_low, "km_median_seconds_alone_high": km.median_high})
         cells.append([algorithm, replay, f"{agg['solved']}/{agg['runs']}", interval(agg, "km_median_episodes", "{:.0f}"),
                       interval(agg, "iqm_final_avg100", "{:.2f}"), interval(results[-1], "km_median_seconds_alone", "{:.0f}"),
-                      f"{rate:,.0f}", PUBLISHED[algorithm] if replay == "uniform" else "-"])
+                      f"{rate:,.0f}", published(algorithm) if replay == "uniform" else "-"])
         print(cells[-1], flush=True)
-    write("study", {"study": str(args.study), "rate_steps": rate_steps, "rates_timed": rates_timed,
+    write(args.name, {"study": str(args.study), "rate_steps": rate_steps, "rates_timed": rates_timed,
                     "settings": results})
     print(table(["algorithm", "replay", "solved", "KM median episodes [95%]", "IQM final avg100 [95%]",
                  "s to solve, one run alone [95%]", "lone env steps/s", "published median episodes"], cells))
