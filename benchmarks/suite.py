@@ -69,9 +69,10 @@ CELLS = {
                                    **{k: v for k, v in _SB3.items() if k not in ("tau", "norm")}), -200.0,
                             "none published", "budget and settings: RL Zoo hyperparams/crossq.yml, Pendulum-v1"),
 }
-# Brax's MuJoCo envs: SB3's SAC defaults (lr 3e-4, batch 256, tau 0.005, 256-256) against Brax's
-# own sac.train (benchmarks.peers: its settings, the registry's episode length) on the same
-# seeds, budget and machine; the thresholds are Gymnasium's v5 registrations.
+# Brax's MuJoCo envs: SB3's SAC defaults (lr 3e-4, batch 256, tau 0.005, 256-256, the
+# temperature from 1), after 1,000 random steps and with a 200k buffer, against Brax's own
+# sac.train (benchmarks.peers: its settings, the registry's episode length) on the same seeds,
+# budget and machine; the thresholds are Gymnasium's v5 registrations.
 _SB3_SAC = dict(algorithm="sac", batch_size=256, tau=0.005, norm="none", grad_clip=0.0, lr_actor=3e-4, lr_critic=3e-4,
                 hidden=(256, 256), buffer_size=200_000, learning_starts=1000, alpha_init=1.0)
 CELLS |= {

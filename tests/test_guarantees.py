@@ -5,8 +5,8 @@ gets the set's numbers, and a set stopped after 2 chunks and resumed ends with t
 The layout and resume guarantees also hold on gymnax's env state, and a set on Brax's mjx
 state, which holds zero-size arrays, runs chunk after chunk and resumes.
 
-One test per algorithm or env, so its two programs (the set's and a lone run's) compile
-once, in one worker."""
+One test per algorithm or env, so its programs (the set's, and a lone run's) compile once,
+in one worker."""
 import chex
 import jax
 import numpy as np
