@@ -88,8 +88,9 @@ def main() -> None:
         parser.error(f"--rate-steps must be at least {2 * CHUNK} (one chunk to warm up, one timed), got {args.rate_steps}")
     spec = json.loads((args.study / "sweep.json").read_text())
     base = config_from_dict(spec["base"])
-    rows = study_rows(args.study)
-    grid = spec["grid"]  # a sweep of some algorithms over one replay (--grid algorithm=...) names no replay
+    # a sweep of some algorithms over one replay (--grid algorithm=...) names no replay: its base's
+    rows = [{"algorithm": base.algorithm, "replay": base.replay} | r for r in study_rows(args.study)]
+    grid = spec["grid"]
     settings = [(a, r) for a in grid.get("algorithm", [base.algorithm]) for r in grid.get("replay", [base.replay])]
     earlier, rate_steps, rates_timed = {}, args.rate_steps, None  # None: timed in this run
     if args.rates:
