@@ -11,7 +11,7 @@ threshold (seeds that never reach it censored at the budget; the seconds are tho
 whole run set, its seeds sharing the cores, compile included); and the anchor's own number
 and source, or, where the anchor is a peer trained here (Brax's own trainers on Brax's
 envs), the peer's same measures, each seed trained alone. Writes
-benchmarks/results/suite.json and a table.
+benchmarks/results/suite.json, a table and suite.png (the greedy curves).
 
     python -m benchmarks.suite [--seeds 8] [--long 10] [--cells pendulum-td3 reacher-sac ...] [--total-steps N]
 """
@@ -29,9 +29,9 @@ compile_cache.enable()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import count, read, table, write  # noqa: E402
+from benchmarks.common import RESULTS, count, read, table, write  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
-from jaxddpg import Config  # noqa: E402
+from jaxddpg import Config, report  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 from jaxddpg.stats import iqm_interval, kaplan_meier  # noqa: E402
 
@@ -106,7 +106,8 @@ def measure(cell: Cell, seeds: int, total_steps: int) -> dict:
     out = {"total_steps": total_steps, "seeds": seeds,
            **_reaching([float(x) for x in r.greedy_score[:, -1]], first, total_steps, [r.wall_seconds] * seeds),
            "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
-           "env_steps_per_second_per_run": total_steps / max(r.wall_seconds - r.compile_seconds, 1e-9)}
+           "env_steps_per_second_per_run": total_steps / max(r.wall_seconds - r.compile_seconds, 1e-9),
+           "greedy_curve": {"env_steps": r.greedy_step[0].tolist(), "returns": r.greedy_score.tolist()}}
     if cell.peer:
         from benchmarks.peers import brax_peer
 
@@ -140,6 +141,21 @@ def row(name: str, cell: Cell, m: dict) -> list:
             anchor, cell.source]
 
 
+def plot(results: dict) -> None:
+    """benchmarks/results/suite.png: per env, each cell's greedy return over env steps (the
+    median and IQR band over its seeds) and the threshold; cells measured before the curves
+    were kept are left out."""
+    panels: dict = {}
+    for key, m in results.items():
+        if "greedy_curve" in m and m["cell"] in CELLS:
+            cell = CELLS[m["cell"]]
+            threshold, curves = panels.setdefault(cell.config.env, (cell.threshold, {}))
+            curves[f"{cell.config.algorithm}, {m['seeds']} seeds ({key})"] = (m["greedy_curve"]["env_steps"],
+                                                                           m["greedy_curve"]["returns"])
+    if panels:
+        report.plot_curve_panels(RESULTS / "suite.png", panels, "env steps", f"greedy return, {EVAL_EPISODES} episodes")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=8)
@@ -158,6 +174,7 @@ def main() -> None:
             results[f"{name}@{budget}"] = {"cell": name, **measure(cell, args.seeds, budget)}
             print(row(name, cell, results[f"{name}@{budget}"]), flush=True)
             write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})  # after each cell: a stopped run keeps them
+    plot(results)
     rows = [row(m["cell"], CELLS[m["cell"]], m) for m in results.values() if m["cell"] in CELLS]
     print(table(["env", "algorithm", "env steps", "seeds", "final greedy return, IQM [95%]", "seeds reaching the threshold",
                  "KM median env steps to it", "KM median s to it", "published", "source"], rows))

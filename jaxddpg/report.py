@@ -314,6 +314,23 @@ def plot_average_bands(path: Path, curves_by_label: dict[str, list[np.ndarray]],
     _save(fig, path)
 
 
+def plot_curve_panels(path: Path, panels: dict[str, tuple[float | None, dict[str, tuple]]], xlabel: str, ylabel: str) -> None:
+    """One panel per title: each label's curves (x (points,), ys (runs, points)) as the median
+    and IQR band over runs, and the panel's threshold (None: none) dashed."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.8), squeeze=False)
+    for ax, (title, (threshold, curves)) in zip(axes[0], panels.items()):
+        for label, (x, ys) in curves.items():
+            ys = np.asarray(ys, float)
+            (line,) = ax.plot(x, np.median(ys, 0), label=label)
+            ax.fill_between(x, *np.percentile(ys, [25, 75], 0), color=line.get_color(), alpha=0.2)
+        if threshold is not None:
+            ax.axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g}")
+        ax.set(title=title, xlabel=xlabel, ylabel=ylabel)
+        ax.legend(fontsize=7)
+    _save(fig, path)
+
+
 def plot_scaling(path: Path, xs: list[int], series: dict[str, list[float]], xlabel: str, ylabel: str, title: str) -> None:
     """Throughput against a count on a log2 axis, one line per series."""
     plt = _pyplot()
