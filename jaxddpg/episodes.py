@@ -94,12 +94,12 @@ def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, se
     step = solve_step(log.done, solved)
     updated = np.asarray(log.updated, bool)
     last = lambda name: float(np.mean(np.asarray(log.metrics[name])[updated][-1])) if updated.any() else None
+    returns = episode_returns(log)
     by_rule = {}
     if task.target is not None:  # the same returns judged by the Udacity rule and the write-up's
-        returns = episode_returns(log)
         by_rule = {f"solved_episode_{rule}": solved_episode(rule_scores(returns, rule), task) for rule in ("max", "mean")}
     teams = {}
-    for name, team in task.team_scores(episode_returns(log)).items():  # a competitive task's sides, apart
+    for name, team in task.team_scores(returns).items():  # a competitive task's sides, apart
         team_avg = moving_average(team, task.window)
         teams |= {f"final_avg100_{name}": round(float(team_avg[-1]), 4) if len(team_avg) else None,
                   f"max_avg100_{name}": round(float(team_avg.max()), 4) if len(team_avg) else None}
