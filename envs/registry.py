@@ -93,6 +93,15 @@ def _brax(name: str, limit: int):
     return make
 
 
+def _slimevolley(seats: int):
+    def make(max_steps: int | None):
+        from envs.slimevolley import MAX_STEPS, SlimeVolley
+
+        return SlimeVolley(seats, MAX_STEPS if max_steps is None else max_steps)
+
+    return make
+
+
 @dataclass(frozen=True)
 class EnvEntry:
     """make(max_steps, **options) builds the env (max_steps None: its own limit); options names
@@ -129,6 +138,12 @@ ENVS = {
     "brax/reacher": EnvEntry(_brax("reacher", 50), 1, Task("sum", 100, -3.75, (-3.75,)), "Brax's reacher (mjx), one agent"),
     "brax/halfcheetah": EnvEntry(_brax("halfcheetah", 1000), 1, Task("sum", 100, 4800.0, (4800.0,)),
                                  "Brax's halfcheetah (mjx), one agent"),
+    # slimevolleygym's score (the right seat's return, in [-5, 5]); the marks: its table's rows against
+    # the built-in policy (GA self-play 0.353, PPO self-play -0.371, PPO 1.377)
+    "evojax/slimevolley": EnvEntry(_slimevolley(1), 1, Task("sum", 100, None, (-0.371, 0.353, 1.377)),
+                                   "evojax's Slime Volleyball, the right seat against the built-in policy"),
+    "evojax/slimevolley-2p": EnvEntry(_slimevolley(2), 2, Task("sum", 100, None, teams=(("right", (0,)), ("left", (1,)))),
+                                      "evojax's Slime Volleyball, the learner in both seats (zero-sum)"),
 }
 RENAMED = {"mpe-spread": "jaxmarl/MPE_simple_spread_v3"}
 """Earlier names of envs, refused with their new one."""

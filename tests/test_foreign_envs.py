@@ -1,5 +1,5 @@
 """Other projects' envs through the multi-agent Env contract (JaxMARL's MPE scenarios,
-gymnax's Pendulum-v1 and Brax's MuJoCo envs as one agent) and the registry's own options per
+gymnax's Pendulum-v1 and Brax's MuJoCo envs as one agent, evojax's Slime Volleyball) and the registry's own options per
 env. Every algorithm trains on MPE in tests/test_guarantees.py; here each one's training
 program is traced on a one-agent and a three-agent env, and every env's with the default
 algorithm."""
@@ -14,6 +14,7 @@ from envs import make_vec_env
 from envs.brax import Brax
 from envs.gymnax import Gymnax
 from envs.mpe import MPE
+from envs.slimevolley import SlimeVolley
 from envs import registry
 from envs.registry import ENVS
 from jaxddpg.agents import AGENTS
@@ -165,6 +166,77 @@ def test_brax_envs_are_one_agent_with_brax_rewards_terminations_and_the_adapters
     assert float(s.reward[0]) < 0  # the falling step pays no alive bonus, only the penalties
     with pytest.raises(ValueError, match="max_steps must be a positive int"):
         Brax("reacher", 0)
+
+
+def test_slimevolley_steps_as_evojaxs_own_task_and_scores_a_random_policy_as_slimevolleygym_does():
+    """Against the built-in policy, step for step and bit for bit evojax's ``SlimeVolley``
+    (test=True: a game ends when a side has lost 5 points), and a random policy's score over
+    1000 games, slimevolleygym's random row: -4.866 +- 0.372 (its README; the two means'
+    95% interval is about +-0.03)."""
+    from evojax.task.slimevolley import SlimeVolley as Evojax
+
+    env, theirs = SlimeVolley(1), Evojax(max_steps=3000, test=True)
+    assert (env.num_agents, env.observation_size, env.action_size, env.max_steps) == (1, 12, 3, 3000)
+    keys = jax.random.split(jax.random.PRNGKey(0), 8)
+    ours, state = jax.jit(jax.vmap(env.reset))(keys), theirs.reset(keys)
+    step = jax.jit(jax.vmap(env.step))
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (400, 8, 1, 3), minval=-1, maxval=1)
+    for t in range(400):
+        np.testing.assert_array_equal(ours.obs[:, 0], state.obs)
+        ours, (state, reward, done) = step(ours, actions[t]), theirs.step(state, actions[t, :, 0])
+        np.testing.assert_array_equal(ours.reward[:, 0], reward)
+        np.testing.assert_array_equal(np.asarray(ours.done, bool), done)
+        if done.any():
+            break
+    assert 0 < t < 399 and np.all(np.asarray(ours.info["terminated"])[done] == 1)
+    assert np.all(np.abs(np.asarray(ours.info["returns"])[done, 0]) <= 5)
+
+    def game(key):
+        """One game of uniformly random buttons: (return, finished)."""
+        k_reset, k_act = jax.random.split(key)
+
+        def play(carry, k):
+            s, over = carry
+            s = jax.tree.map(lambda new, old: jnp.where(over, old, new), env.step(s, jax.random.uniform(k, (1, 3), minval=-1)), s)
+            return (s, over | (s.done > 0)), None
+
+        (s, over), _ = jax.lax.scan(play, (env.reset(k_reset), False), jax.random.split(k_act, env.max_steps))
+        return s.info["returns"][0], over
+
+    returns, over = jax.jit(jax.vmap(game))(jax.random.split(jax.random.PRNGKey(2), 1000))
+    assert bool(over.all())
+    assert float(returns.mean()) == pytest.approx(-4.866, abs=0.05) and float(returns.std()) == pytest.approx(0.372, abs=0.05)
+
+
+def test_slimevolley_for_two_is_zero_sum_and_each_seat_sees_the_game_from_its_side():
+    """With ``seats=2`` the left seat is the learner's agent 1: pressing the same buttons as
+    the right seat, it moves as the right seat's mirror image, so each sees its own slime
+    where the other sees its own; each point pays the winner what it takes from the loser.
+    A missing evojax fails with the extra to install."""
+    env = SlimeVolley(2)
+    assert ENVS["evojax/slimevolley-2p"].task.teams == (("right", (0,)), ("left", (1,)))
+    s, step = env.reset(jax.random.PRNGKey(0)), jax.jit(env.step)
+    start = np.asarray(s.obs[:, :4])
+    buttons = jax.random.uniform(jax.random.PRNGKey(1), (200, 1, 3), minval=-1, maxval=1)
+    points = 0
+    for t in range(200):
+        s = step(s, jnp.tile(buttons[t], (2, 1)))
+        np.testing.assert_allclose(s.obs[0, :4], s.obs[1, :4], atol=1e-5)  # own x, y, vx, vy
+        assert float(s.reward.sum()) == 0.0
+        points += int(s.reward[0] != 0)
+    assert not np.allclose(np.asarray(s.obs[:, :4]), start) and points > 0
+    assert float(s.info["returns"][0]) == -float(s.info["returns"][1])
+    with pytest.raises(ValueError, match="seats must be 1"):
+        SlimeVolley(3)
+
+
+def test_a_missing_evojax_names_the_extra(monkeypatch):
+    import sys
+
+    for module in ("evojax", "evojax.task", "evojax.task.slimevolley"):  # as where it is not installed
+        monkeypatch.setitem(sys.modules, module, None)
+    with pytest.raises(ImportError, match=r"pip install 'jaxddpg\[evojax\]'"):
+        registry.make("evojax/slimevolley")
 
 
 PAIRS = [(algorithm, env) for algorithm in AGENTS for env in ("jaxmarl/MPE_simple_spread_v3", "gymnax/Pendulum-v1")]
