@@ -11,7 +11,8 @@ entry is > 0, as evojax and slimevolleygym read them.
 
 The right seat is agent 0. With ``seats=1`` the left seat is evojax's built-in policy (the
 120-parameter RNN of otoro.net that slimevolleygym's table is scored against); with
-``seats=2`` the learner plays both, the left seat as agent 1, paid the negated reward. The
+``seats=2`` the learner plays both, the left seat as agent 1, paid the negated reward, and
+``seat_builtin`` hands either seat of a game to the built-in policy (``jaxddpg.league``). The
 game itself is evojax's (``evojax.task.slimevolley``), stepped as evojax's ``SlimeVolley``
 task with ``test=True`` steps it, key splits included; where it departs from
 slimevolleygym: docs/fidelity.md. Needs the ``evojax`` extra (``pip install
@@ -64,7 +65,7 @@ class SlimeVolley(Env):
         floats = ("x", "y", "r", "vx", "vy", "desired_vx", "desired_vy")  # evojax starts some of them as ints
         game = game.replace(**{side: getattr(game, side).replace(**{f: jnp.float32(getattr(getattr(game, side), f)) for f in floats})
                                for side in ("agent_left", "agent_right")},
-                            action_left_flag=jnp.int32(self.num_agents - 1))  # 0: the built-in policy plays left
+                            action_right_flag=jnp.int32(1), action_left_flag=jnp.int32(self.num_agents - 1))
         zero, agents = jnp.float32(0.0), jnp.zeros((self.num_agents,), jnp.float32)
         info = {"terminated": zero, "truncation": zero, "returns": agents, "steps": jnp.int32(0)}
         return State(pipeline_state=SlimeState(game, key), obs=self._obs(self._sv.Game(game)), reward=agents, done=zero, info=info)
@@ -75,12 +76,11 @@ class SlimeVolley(Env):
             raise ValueError(f"action must have shape ({self.num_agents}, {self.action_size}) per env, got {action.shape}")
         action = jnp.where(jnp.isnan(action), 0.0, action)
         key, k_serve = jax.random.split(state.pipeline_state.key)  # as evojax's step_fn
-        game = state.pipeline_state.game
+        game = state.pipeline_state.game.replace(action_right=action[0])
         if self.num_agents == 2:
             game = game.replace(action_left=action[1])
         g = self._sv.Game(game)
-        g.setRightAction(action[0])
-        g.setAction()
+        g.setAction()  # a seat whose flag is 0 plays the built-in policy instead
         result = g.step()  # +1: the right seat won the point, -1: the left seat did
         obs = self._obs(g)  # before the next serve, as evojax observes it
         game = self._sv.update_state_for_new_match(g.getGameState(), result, k_serve)
@@ -92,6 +92,14 @@ class SlimeVolley(Env):
         info.update(terminated=terminated, truncation=truncation, returns=state.info["returns"] + reward, steps=steps)
         return state.replace(pipeline_state=SlimeState(game, key), obs=obs, reward=reward,
                              done=jnp.maximum(terminated, truncation), info=info)
+
+    def seat_builtin(self, state: State, seats: jax.Array) -> State:
+        """The game of ``state`` with the built-in policy playing each seat where ``seats``
+        ((2,) bool: right, left) is True, from the next step on (its actions for that seat
+        are then ignored); the flags hold until the env resets."""
+        flags = 1 - jnp.asarray(seats, jnp.int32)
+        game = state.pipeline_state.game.replace(action_right_flag=flags[0], action_left_flag=flags[1])
+        return state.replace(pipeline_state=state.pipeline_state.replace(game=game))
 
     @property
     def observation_size(self) -> int:

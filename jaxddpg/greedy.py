@@ -22,13 +22,16 @@ def _step(env, policy: Callable):
     return step
 
 
-def play(env, task: Task, policy: Callable, keys: jax.Array) -> tuple[jax.Array, jax.Array]:
+def play(env, task: Task, policy: Callable, keys: jax.Array, start: Callable | None = None) -> tuple[jax.Array, jax.Array]:
     """Scores (the task's episode score) and lengths, (episodes,), of one episode per key.
 
-    policy: obs (episodes, agents, obs) -> action (episodes, agents, action), deterministic.
-    A while loop stops as soon as every episode has ended, so short episodes cost little."""
+    policy: obs (episodes, agents, obs) -> action (episodes, agents, action), deterministic;
+    start, where given, maps the reset states (episodes, ...) before the first step (a league
+    seats the built-in policy so). A while loop stops as soon as every episode has ended, so
+    short episodes cost little."""
     step = _step(env, policy)
     states = jax.vmap(env.reset)(keys)
+    states = states if start is None else start(states)
 
     def running(carry):
         t, s = carry

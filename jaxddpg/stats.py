@@ -101,3 +101,53 @@ def iqm_interval(values, seed: int = 0) -> Interval:
     ci = stats.bootstrap((x,), lambda s, axis: stats.trim_mean(s, 0.25, axis=axis), confidence_level=CONFIDENCE,
                          n_resamples=RESAMPLES, method="percentile", rng=np.random.default_rng(seed)).confidence_interval
     return Interval(value, float(ci.low), float(ci.high))
+
+
+ELO_SCALE = 400.0 / np.log(10.0)
+"""Elo points per unit of the Bradley-Terry log-strength: P(i beats j) = 1 / (1 + 10^((R_j - R_i) / 400))."""
+
+
+def elo(players: int, first, second, outcome, anchor: int | None = None, base: float = 1200.0) -> np.ndarray:
+    """Elo ratings (players,) fitted to every game at once: the Bradley-Terry maximum
+    likelihood on the Elo scale, where game k between ``first[k]`` and ``second[k]`` scored
+    ``outcome[k]`` for the first (1 a win, 0.5 a draw, 0 a loss). One virtual draw per pair
+    that played keeps a player who won every game at a finite rating. The ``anchor`` player
+    (None: the mean rating) sits at ``base``; a player in no game at all is refused."""
+    from scipy import optimize
+
+    first, second, outcome = np.asarray(first, int), np.asarray(second, int), np.asarray(outcome, float)
+    if not np.all(np.isin(np.arange(players), np.concatenate([first, second]))):
+        raise ValueError("every player must play at least one game")
+    pairs = np.unique(np.sort(np.stack([first, second], 1), 1), axis=0)
+    i, j = np.concatenate([first, pairs[:, 0]]), np.concatenate([second, pairs[:, 1]])
+    s = np.concatenate([outcome, np.full(len(pairs), 0.5)])
+
+    def loss(theta):
+        p = 1.0 / (1.0 + np.exp(theta[j] - theta[i]))  # P(first wins)
+        nll = -np.sum(s * np.log(p) + (1 - s) * np.log1p(-p))
+        g = np.zeros(players)
+        np.add.at(g, i, -(s - p))
+        np.add.at(g, j, s - p)
+        return nll, g
+
+    theta = optimize.minimize(loss, np.zeros(players), jac=True, method="L-BFGS-B").x
+    ratings = ELO_SCALE * theta
+    return ratings - (ratings[anchor] if anchor is not None else ratings.mean()) + base
+
+
+def elo_interval(players: int, first, second, outcome, anchor: int | None = None, resamples: int = RESAMPLES,
+                 seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``elo`` and its 95% percentile-bootstrap interval per player (each (players,)), the games
+    of each pair resampled within the pair. Deterministic for a given ``seed``."""
+    first, second, outcome = np.asarray(first, int), np.asarray(second, int), np.asarray(outcome, float)
+    ratings = elo(players, first, second, outcome, anchor)
+    pair = np.unique(np.sort(np.stack([first, second], 1), 1), axis=0, return_inverse=True)[1].ravel()
+    groups = [np.flatnonzero(pair == p) for p in range(pair.max() + 1)]
+    rng = np.random.default_rng(seed)
+    draws = []
+    for _ in range(resamples):
+        k = np.concatenate([rng.choice(g, len(g)) for g in groups])
+        draws.append(elo(players, first[k], second[k], outcome[k], anchor))
+    alpha = (1 - CONFIDENCE) / 2
+    lo, hi = np.quantile(np.array(draws), [alpha, 1 - alpha], axis=0)
+    return ratings, lo, hi

@@ -211,8 +211,8 @@ def test_slimevolley_steps_as_evojaxs_own_task_and_scores_a_random_policy_as_sli
 def test_slimevolley_for_two_is_zero_sum_and_each_seat_sees_the_game_from_its_side():
     """With ``seats=2`` the left seat is the learner's agent 1: pressing the same buttons as
     the right seat, it moves as the right seat's mirror image, so each sees its own slime
-    where the other sees its own; each point pays the winner what it takes from the loser.
-    A missing evojax fails with the extra to install."""
+    where the other sees its own; each point pays the winner what it takes from the loser;
+    ``seat_builtin`` hands a seat to the built-in policy."""
     env = SlimeVolley(2)
     assert ENVS["evojax/slimevolley-2p"].task.teams == (("right", (0,)), ("left", (1,)))
     s, step = env.reset(jax.random.PRNGKey(0)), jax.jit(env.step)
@@ -226,6 +226,13 @@ def test_slimevolley_for_two_is_zero_sum_and_each_seat_sees_the_game_from_its_si
         points += int(s.reward[0] != 0)
     assert not np.allclose(np.asarray(s.obs[:, :4]), start) and points > 0
     assert float(s.info["returns"][0]) == -float(s.info["returns"][1])
+    # the left seat handed to the built-in policy: the one-seat game, whatever agent 1 asks for
+    alone, step_alone = SlimeVolley(1), jax.jit(SlimeVolley(1).step)
+    a, s = alone.reset(jax.random.PRNGKey(5)), env.seat_builtin(env.reset(jax.random.PRNGKey(5)), jnp.array([False, True]))
+    for t in range(200):
+        a, s = step_alone(a, buttons[t]), step(s, jnp.concatenate([buttons[t], -buttons[t]]))
+        np.testing.assert_array_equal(s.obs[0], a.obs[0])
+        assert float(s.reward[0]) == float(a.reward[0])
     with pytest.raises(ValueError, match="seats must be 1"):
         SlimeVolley(3)
 
