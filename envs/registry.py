@@ -106,13 +106,20 @@ def _slimevolley(seats: int):
 class EnvEntry:
     """make(max_steps, **options) builds the env (max_steps None: its own limit); options names
     the keyword options it takes, each read from the Config field of that name; num_agents is
-    known without building it."""
+    known without building it; builtin: the env has a built-in policy that can take a seat
+    (its ``seat_builtin(state, seats)``)."""
 
     make: Callable
     num_agents: int
     task: Task
     about: str
     options: tuple[str, ...] = ()
+    builtin: bool = False
+
+    @property
+    def two_seat(self) -> bool:
+        """A game of two sides of one agent each: what self-play and the league play."""
+        return self.num_agents == 2 and [len(agents) for _, agents in self.task.teams] == [1, 1]
 
 
 ENVS = {
@@ -140,10 +147,12 @@ ENVS = {
                                  "Brax's halfcheetah (mjx), one agent"),
     # slimevolleygym's score (the right seat's return, in [-5, 5]); the marks: its table's rows against
     # the built-in policy (GA self-play 0.353, PPO self-play -0.371, PPO 1.377)
+    # the built-in policy on the left, and (for -2p) in the greedy evaluation's left seat
     "evojax/slimevolley": EnvEntry(_slimevolley(1), 1, Task("sum", 100, None, (-0.371, 0.353, 1.377)),
                                    "evojax's Slime Volleyball, the right seat against the built-in policy"),
-    "evojax/slimevolley-2p": EnvEntry(_slimevolley(2), 2, Task("sum", 100, None, teams=(("right", (0,)), ("left", (1,)))),
-                                      "evojax's Slime Volleyball, the learner in both seats (zero-sum)"),
+    "evojax/slimevolley-2p": EnvEntry(_slimevolley(2), 2, Task("sum", 100, None, (-0.371, 0.353, 1.377),
+                                                               teams=(("right", (0,)), ("left", (1,)))),
+                                      "evojax's Slime Volleyball, two seats (zero-sum)", builtin=True),
 }
 RENAMED = {"mpe-spread": "jaxmarl/MPE_simple_spread_v3"}
 """Earlier names of envs, refused with their new one."""

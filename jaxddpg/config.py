@@ -11,11 +11,14 @@ from functools import cache
 
 from envs.registry import ENVS, SCORES, taking
 from envs.registry import check_name as check_env
-from jaxddpg.agents import AGENTS, SAMPLING, TARGETLESS
+from jaxddpg.agents import AGENTS, SAMPLING, SHARED, TARGETLESS
 
 NORMS = ("none", "layer", "batch", "renorm")
 NOISES = ("ou", "gaussian")
 REPLAYS = ("uniform", "prioritized")
+OPPONENTS = ("learner", "pool", "builtin")
+TWO_SEAT = tuple(name for name, entry in ENVS.items() if entry.two_seat)
+"""The envs of two sides of one agent each, whose second seat ``opponent`` chooses."""
 NOISY = tuple(a for a in AGENTS if a not in SAMPLING)
 """The algorithms that explore with noise added to a deterministic policy."""
 TARGETED = tuple(a for a in AGENTS if a not in TARGETLESS)
@@ -138,6 +141,21 @@ class Config:
     Udacity notebooks, MPE 25)."""
     ball_velocity_bug: bool = option(True, env=taking("ball_velocity_bug"))
     """tennis: use the Udacity build's observation, whose entries 6-7 repeat the racket's velocity."""
+    opponent: str = option("learner", env=TWO_SEAT)
+    """Who plays a two-seat game's second seat (agent 1): learner (the learner itself, which
+    learns from both seats), pool (self-play as ML-Agents plays it: the latest learner or one of
+    its past selves, drawn per env; the learner learns from its own seat, and from both while
+    it plays itself) or builtin (the env's built-in policy; the learner learns from its seat).
+    pool and builtin need an algorithm shared by both seats (ddpg, td3, sac, crossq)."""
+    pool_window: int = option(10, opponent=("pool",))
+    """pool: past selves kept, the oldest replaced first (ML-Agents' window)."""
+    pool_save_every: int = traced(50_000, opponent=("pool",))
+    """pool: env steps between snapshots of the learner into the pool (ML-Agents' save_steps)."""
+    pool_swap_every: int = traced(2_000, opponent=("pool",))
+    """pool: an env draws a new opponent when an episode starts at least this many env steps
+    after its last draw (ML-Agents' swap_steps; 0: every episode)."""
+    pool_latest: float = traced(0.5, opponent=("pool",))
+    """pool: the share of draws that pick the latest learner (ML-Agents' play_against_latest_model_ratio)."""
     chunk_steps: int = 5_000
     """Env steps per compiled chunk: progress, checkpoints and the greedy evaluation happen between chunks."""
     eval_episodes: int = 16
@@ -324,6 +342,20 @@ def validate(c: Config) -> None:
         _fail("noise", c.noise, f"unknown choice; expected one of {NOISES}")
     if not isinstance(c.ball_velocity_bug, bool):
         _fail("ball_velocity_bug", c.ball_velocity_bug, "must be a bool")
+    if c.opponent not in OPPONENTS:
+        _fail("opponent", c.opponent, f"unknown choice; expected one of {OPPONENTS}")
+    if c.opponent != "learner" and c.algorithm not in SHARED:
+        _fail("opponent", c.opponent, f"needs a learner shared by both seats (one of {SHARED}), not {c.algorithm}'s one per agent")
+    if c.opponent == "builtin" and not ENVS[c.env].builtin:
+        _fail("opponent", c.opponent, f"env {c.env} has no built-in policy")
+    if not isinstance(c.pool_window, int) or isinstance(c.pool_window, bool) or c.pool_window < 1:
+        _fail("pool_window", c.pool_window, "must be an integer >= 1")
+    for name, low in (("pool_save_every", 1), ("pool_swap_every", 0)):
+        v = getattr(c, name)
+        if v != int(v) or v < low or v > 2**24:  # traced as float32, exact to 2**24
+            _fail(name, v, f"must be a whole number of env steps in [{low}, 2**24]")
+    if not 0.0 <= c.pool_latest <= 1.0:
+        _fail("pool_latest", c.pool_latest, "must be in [0, 1]")
     if c.batch_size > c.buffer_size:
         _fail("batch_size", c.batch_size, f"exceeds buffer_size={c.buffer_size}")
     agents = ENVS[c.env].num_agents

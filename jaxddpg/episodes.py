@@ -120,6 +120,8 @@ def summarise(log, task: Task, env_steps: int, wall: float, compile_s: float, se
         "final_critic_loss": last("critic_loss"),
         "final_q_mean": last("q_mean"),
     }
+    if "elo" in log.metrics:  # self-play: the learner's rating against its pool
+        summary["final_elo"] = round(float(np.asarray(log.metrics["elo"])[-1]), 1) if len(updated) else None
     if greedy is not None:
         summary |= greedy_summary(*greedy, task, seconds_at)
     return summary, scores, lengths

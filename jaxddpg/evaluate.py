@@ -1,8 +1,9 @@
 """``python -m jaxddpg.evaluate --run DIR``: play a trained policy without noise, write a GIF.
 
 Any algorithm's saved run: plays ``--episodes`` full episodes (vmapped, each from a fresh
-start), prints the mean episode score under the env's task (Tennis: the Udacity score, max
-over agents), and for Tennis renders the first one to ``DIR/match.gif``.
+start; on a two-seat game with a built-in policy, against it), prints the mean episode score
+under the env's task (Tennis: the Udacity score, max over agents), and for Tennis renders the
+first one to ``DIR/match.gif``.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from jaxddpg import compile_cache, greedy
 from jaxddpg.artifacts import atomic_write, load_networks, load_run
 from jaxddpg.config import check_count
 from jaxddpg.devices import unroll_threefry_on_cpu
-from jaxddpg.loop import build
+from jaxddpg.loop import build, greedy_start
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,7 @@ def play(config, actor_vars, key: jax.Array, episodes: int):
     env, task, _, agent = build(config)
     policy = lambda obs: agent.policy(actor_vars, obs)
     keys = jax.random.split(key, episodes)
-    scores, lengths = jax.jit(lambda k: greedy.play(env, task, policy, k))(keys)
+    scores, lengths = jax.jit(lambda k: greedy.play(env, task, policy, k, greedy_start(config, env)))(keys)
     traj = jax.jit(lambda k: greedy.trajectory(env, policy, k))(keys[0])
     first = jax.tree.map(lambda x: np.asarray(x[: int(lengths[0])]), traj)
     return np.asarray(scores), np.asarray(lengths), first

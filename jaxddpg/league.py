@@ -79,11 +79,11 @@ def builtin_player() -> Player:
 def run_player(run: Path, env, name: str) -> Player:
     """Agent 0 of a saved run, refused unless its env's seats have the league game's sizes."""
     config, variables = load_policy(run)
-    spec = build(config).spec
+    _, _, spec, agent = build(config)
     if (spec.obs_size, spec.action_size) != (env.observation_size, env.action_size):
         raise ValueError(f"{run}: trained on {config.env} (a seat observes {spec.obs_size} and acts with {spec.action_size}); "
                          f"the league's game seats observe {env.observation_size} and act with {env.action_size}")
-    agent, n = build(config).agent, spec.num_agents
+    n = spec.num_agents
     act = lambda v, obs: agent.policy(v, jnp.repeat(obs[:, None], n, 1))[:, 0]  # each agent reads its own row
     kind = json.dumps({k: v for k, v in config_dict(config).items() if k != "total_steps"}, sort_keys=True)
     return Player(name, act, variables, False, kind)
@@ -155,9 +155,9 @@ def _names(runs: tuple[Path, ...]) -> list[str]:
 def _check(args: Args):
     check_name(args.env)
     entry = ENVS[args.env]
-    if entry.num_agents != 2 or [len(agents) for _, agents in entry.task.teams] != [1, 1]:
+    if not entry.two_seat:
         raise ValueError(f"--env {args.env}: the league plays a game of two seats, one agent each "
-                         f"(one of {[n for n, e in ENVS.items() if e.num_agents == 2 and len(e.task.teams) == 2]})")
+                         f"(one of {[n for n, e in ENVS.items() if e.two_seat]})")
     check_count("--games", args.games, 2)
     if args.games % 2:
         raise ValueError(f"--games={args.games}: must be even (half with each player on the right)")
@@ -170,10 +170,9 @@ def _check(args: Args):
     held = [name for name in OUTPUTS if (args.out / name).exists()]
     if held and not args.force:
         raise FileExistsError(f"{args.out} already holds {', '.join(held)}; pass --force to overwrite, or choose another --out")
-    env = make(args.env)
-    if args.builtin and not hasattr(env, "seat_builtin"):
+    if args.builtin and not entry.builtin:
         raise ValueError(f"--env {args.env} has no built-in policy: pass --no-builtin")
-    return env, entry.task
+    return make(args.env), entry.task
 
 
 def main(argv: list[str] | None = None) -> list[dict]:

@@ -24,7 +24,7 @@ from flax import struct
 from envs import make_vec_env
 from envs.registry import ENVS, Task
 from envs.registry import make as make_env
-from jaxddpg import greedy, replay
+from jaxddpg import greedy, replay, selfplay
 from jaxddpg.agents import AGENTS, Agent, Spec
 from jaxddpg.config import Config
 
@@ -41,7 +41,8 @@ class Carry:
     episodes, step, solved_episode (-1 until solved: the 1-based index of the last episode of
     the first window averaging >= the task's target); diverged_step (-1, or the env step
     whose update first gave a NaN or Inf metric, loss or gradient: the agent is then frozen
-    at its last finite state, so the run cannot spread NaNs)."""
+    at its last finite state, so the run cannot spread NaNs); pool: the past selves of a
+    self-play run (``jaxddpg.selfplay``; empty otherwise)."""
 
     agent: Any
     replay: replay.Replay
@@ -52,6 +53,7 @@ class Carry:
     recent: jax.Array
     solved_episode: jax.Array
     diverged_step: jax.Array
+    pool: Any = ()
 
 
 def _finite(tree) -> jax.Array:
@@ -155,8 +157,10 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
     def init(key: jax.Array, hyper=None) -> Carry:
         del hyper  # nothing at init depends on traced hyperparameters
         k_agent, k_env, k_run = jax.random.split(key, 3)
+        agent_state = agent.init(k_agent)
+        pool = selfplay.init(agent.export(agent_state)["actor"], c.pool_window, c.num_envs) if c.opponent == "pool" else ()
         return Carry(
-            agent=agent.init(k_agent),
+            agent=agent_state,
             replay=empty_replay(c, spec, agent),
             env_state=vec.reset(k_env),
             key=k_run,
@@ -165,6 +169,7 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             recent=jnp.zeros((task.window,), jnp.float32),
             solved_episode=jnp.int32(-1),
             diverged_step=jnp.int32(-1),
+            pool=pool,
         )
 
     def learn(agent_state, buf, key, hyper, beta):
@@ -214,14 +219,23 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
         policy, agent_state = agent.act(carry.agent, state.obs, first, k_noise, hyper, True)
         chex.assert_shape(policy, (c.num_envs, spec.num_agents, spec.action_size),
                           custom_message="Agent.act's actions: (envs, agents, action_size)")
+        pool = carry.pool
+        if c.opponent == "pool":  # its own stream: the other draws stay those of a run without a pool
+            pool = selfplay.draw(pool, first, carry.step, jax.random.fold_in(k_random, 1), hyper)
+            policy = selfplay.seat_actions(pool, agent.policy, state.obs, policy)
+        if c.opponent == "builtin":
+            state = builtin_seat(env)(state)
         # Warm-up: uniform random actions fill the buffer before the first update.
         uniform = jax.random.uniform(k_random, policy.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(carry.step < c.learning_starts, uniform, policy)
         nxt = vec.step(state, action)
-        buf = replay.add(carry.replay, replay.Transitions(
-            obs=state.obs, action=action, reward=nxt.reward, next_obs=nxt.info["final_obs"],
-            terminated=nxt.info["terminated"], truncated=nxt.info["truncation"],
-        ))
+        rows = replay.Transitions(obs=state.obs, action=action, reward=nxt.reward, next_obs=nxt.info["final_obs"],
+                                  terminated=nxt.info["terminated"], truncated=nxt.info["truncation"])
+        if c.opponent == "learner":
+            buf = replay.add(carry.replay, rows)
+        else:  # seat 1's row kept while the learner plays it
+            itself = pool.opponent == selfplay.LATEST if c.opponent == "pool" else jnp.zeros((c.num_envs,), bool)
+            buf = replay.add(carry.replay, selfplay.seat_rows(rows), jnp.concatenate([jnp.ones((c.num_envs,), bool), itself]))
 
         learning = (carry.step + 1 >= c.learning_starts) & (carry.diverged_step < 0) & ((carry.step + 1) % c.update_every == 0)
         h = learning_hyper(carry, hyper)
@@ -232,6 +246,9 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
         if prioritized:
             buf = reprioritised(buf, sampled, h, learning)
         done = nxt.done
+        if c.opponent == "pool":
+            pool = selfplay.after_step(pool, agent.export(agent_state)["actor"], carry.step, done, nxt.info["final_returns"], hyper)
+            metrics = dict(metrics, elo=pool.rating)
         score = task.episode_score(nxt.info["final_returns"])
         recent, episodes, solved, avg = record_episodes(carry.recent, carry.episodes, carry.solved_episode, done, score, task)
         new = Carry(
@@ -244,6 +261,7 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             recent=recent,
             solved_episode=solved,
             diverged_step=jnp.where(ok, carry.diverged_step, carry.step),
+            pool=pool,
         )
         log = StepLog(done=done > 0, score=score, length=nxt.info["final_steps"], returns=nxt.info["final_returns"], avg100=avg,
                       updated=learning & ok, metrics=metrics)
@@ -274,9 +292,21 @@ def make_chunks(c: Config, agent: Agent | None = None, env=None, task: Task | No
             return jnp.float32(jnp.nan)
         actor = agent.export(carry.agent)["actor"]
         keys = jax.random.split(jax.random.fold_in(carry.key, EVAL_STREAM), c.eval_episodes)  # the training stream is untouched
-        return jnp.mean(greedy.play(env, task, lambda obs: agent.policy(actor, obs), keys)[0])
+        return jnp.mean(greedy.play(env, task, lambda obs: agent.policy(actor, obs), keys, greedy_start(c, env))[0])
 
     return Chunks(init=init, run=run, evaluate=evaluate)
+
+
+def greedy_start(c: Config, env) -> Callable | None:
+    """The start hook of ``c``'s greedy episodes (``greedy.play``): on a two-seat game with a
+    built-in policy, that policy takes seat 1, so the learner's greedy score is an absolute
+    one, whoever it trained against; None elsewhere."""
+    return builtin_seat(env) if ENVS[c.env].builtin else None
+
+
+def builtin_seat(env) -> Callable:
+    """Env states (envs, ...) -> the same with the env's built-in policy in seat 1."""
+    return lambda states: jax.vmap(env.seat_builtin, in_axes=(0, None))(states, jnp.array([False, True]))
 
 
 def make_train(c: Config, agent: Agent | None = None, env=None, task: Task | None = None) -> Callable:
@@ -291,6 +321,8 @@ def make_train(c: Config, agent: Agent | None = None, env=None, task: Task | Non
 
 def empty_replay(c: Config, spec: Spec, agent: Agent) -> replay.Replay:
     """The empty replay buffer a run of ``c`` starts with."""
+    if c.opponent != "learner":  # one row per seat (``make_chunks``)
+        return replay.init(c.buffer_size, 1, spec.obs_size, spec.action_size, agent.unit, c.replay == "prioritized")
     rows = c.buffer_size // spec.num_agents
     return replay.init(rows, spec.num_agents, spec.obs_size, spec.action_size, agent.unit, c.replay == "prioritized")
 

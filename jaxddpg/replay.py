@@ -88,21 +88,29 @@ def init(capacity: int, agents: int, obs_size: int, action_size: int, unit: str 
     return Replay(data=data, insert=jnp.int32(0), size=jnp.int32(0), priorities=priorities, unit=unit)
 
 
-def add(replay: Replay, batch: Transitions) -> Replay:
-    """Writes K rows at the next K slots, wrapping around; K must be <= capacity."""
+def add(replay: Replay, batch: Transitions, keep: jax.Array | None = None) -> Replay:
+    """Writes K rows at the next K slots, wrapping around; K must be <= capacity. With
+    ``keep`` (K,) bool, only the kept rows are written, at the next slots in their order;
+    the first row must be kept (a row left out is written as a copy of it, at its slot)."""
     k = batch.terminated.shape[0]
     chex.assert_tree_shape_prefix(batch, (k,), custom_message="replay.add: every field needs the same rows")
     chex.assert_equal_shape_suffix([batch.obs, replay.data.obs], 2, custom_message="replay.add: obs (rows, agents, obs_size)")
     if k > replay.capacity:
         raise ValueError(f"cannot add {k} rows to a buffer of capacity {replay.capacity}")
-    idx = (replay.insert + jnp.arange(k)) % replay.capacity
+    if keep is None:
+        idx, added = (replay.insert + jnp.arange(k)) % replay.capacity, k
+    else:
+        order = jnp.cumsum(keep.astype(jnp.int32)) - 1
+        idx = (replay.insert + jnp.where(keep, order, 0)) % replay.capacity
+        batch = jax.tree.map(lambda x: x[jnp.where(keep, jnp.arange(k), 0)], batch)
+        added = order[-1] + 1
     data = jax.tree.map(lambda store, x: store.at[idx].set(x.astype(store.dtype)), replay.data, batch)
     priorities = replay.priorities
     if priorities is not None:  # new units enter at the largest priority so far
         units = (idx[:, None] * replay.per_row + jnp.arange(replay.per_row)).reshape(-1)
         priorities = priorities.replace(tree=sumtree.write(priorities.tree, units, jnp.full(units.shape, priorities.top)))
-    return replay.replace(data=data, insert=(replay.insert + k) % replay.capacity,
-                          size=jnp.minimum(replay.size + k, replay.capacity), priorities=priorities)
+    return replay.replace(data=data, insert=(replay.insert + added) % replay.capacity,
+                          size=jnp.minimum(replay.size + added, replay.capacity), priorities=priorities)
 
 
 def draw(replay: Replay, key: jax.Array, batch_size: int, beta=None) -> tuple[jax.Array, jax.Array | None]:

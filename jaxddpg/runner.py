@@ -448,11 +448,13 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                 stepped, run_steps = steps - run_steps, steps
                 episodes, recent = layout.field(carry, "episodes"), layout.field(carry, "recent")
                 bar.update(ran)
+                elo = {"elo": f"{float(np.median(log.metrics['elo'][:, -1])):.0f}"} if "elo" in log.metrics else {}
                 bar.set_postfix(
                     episodes=int(episodes.min()),
                     avg100=f"{float(np.median(jax.vmap(window_average)(recent, episodes))):.3f}",
                     greedy=f"{float(np.median(evaluation[0])):.2f}",
                     solved=f"{int((layout.field(carry, 'solved_episode') >= 0).sum())}/{runs}",
+                    **elo,
                     steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
                 )
                 seconds, chunk_start = now - chunk_start, now

@@ -24,8 +24,8 @@ METRICS = ("critic_loss", "actor_loss", "q_mean", "q_max", "q_min", "alpha")
 def chunk_scalars(chunk, i: int) -> dict[str, float]:
     """Run ``i``'s scalars of a ``runner.ChunkReport``: averages over the chunk's updates
     (per-agent learners: over agents too; the SAC family's temperature among them), its
-    episodes' mean and best score, the moving average, the noise scale at the chunk's end,
-    the greedy score and env steps/s."""
+    episodes' mean and best score, the moving average, the noise scale and (self-play) the
+    Elo at the chunk's end, the greedy score and env steps/s."""
     log = chunk.log
     out = {}
     done = np.asarray(log.done[i], bool)
@@ -37,6 +37,8 @@ def chunk_scalars(chunk, i: int) -> dict[str, float]:
     updated = np.asarray(log.updated[i], bool)
     if updated.any():
         out |= {k: float(np.mean(np.asarray(log.metrics[k][i])[updated])) for k in METRICS if k in log.metrics}
+    if "elo" in log.metrics:  # self-play: the learner's rating against its pool at the chunk's end
+        out["elo"] = float(np.asarray(log.metrics["elo"][i])[-1])
     exploration = getattr(chunk.carry.agent, "exploration", None)
     if isinstance(exploration, noise.Exploration):  # the built-in algorithms' noise
         h = lambda name: float(getattr(chunk.hyper, name)[i])

@@ -2,8 +2,9 @@
 MPE, prioritised replay, 3 runs over the suite's 2 devices, padded to 4, in chunks of 100
 steps): it trains and refreshes its priorities, each run alone on one device in one scan
 gets the set's numbers, and a set stopped after 2 chunks and resumed ends with them too.
-The layout and resume guarantees also hold on gymnax's env state, and a set on Brax's mjx
-state, which holds zero-size arrays, runs chunk after chunk and resumes.
+The layout and resume guarantees also hold on gymnax's env state and in self-play, whose
+pool of past selves is part of the carry, and a set on Brax's mjx state, which holds
+zero-size arrays, runs chunk after chunk and resumes.
 
 One test per algorithm or env, so its programs (the set's, and a lone run's) compile once,
 in one worker."""
@@ -83,6 +84,30 @@ def test_layout_and_resume_change_no_number_on_gymnax(tmp_path):
     _trains(r)
     _each_run_alone_gets_the_sets_numbers(c, r)
     _resumes_to_the_sets_numbers(c, r, tmp_path / "ckpt.npz")
+
+
+def test_self_play_keeps_its_pool_in_the_carry_and_layout_and_resume_change_no_number(tmp_path):
+    """A pool of 2 past selves saved every 100 env steps, each env drawing an opponent every
+    episode (60 steps): the last snapshot is the learner's final actor, seat 1's moves enter
+    the replay only while the learner plays it (every row against itself, none against its
+    past), and the Elo is logged."""
+    c = TINY.replace(env="evojax/slimevolley-2p", opponent="pool", pool_window=2, pool_save_every=100, pool_swap_every=0,
+                     max_episode_steps=60)
+    r = run(c, keys(), progress=False, stop_when_solved=False)
+    _trains(r)
+    agent = build(c).agent
+    for i in range(RUNS):
+        pool = jax.tree.map(lambda x: np.asarray(x)[i], r.carry.pool)
+        assert (int(pool.size), int(pool.next)) == (2, 0)  # the initial actor, then saves after env steps 100, 200, 300
+        final = agent.export(jax.tree.map(lambda x: x[i], r.carry.agent))["actor"]
+        chex.assert_trees_all_equal(jax.tree.map(lambda x: x[1], pool.actors), jax.tree.map(np.asarray, final))
+        assert float(r.log.metrics["elo"][i, -1]) == float(pool.rating)
+    _each_run_alone_gets_the_sets_numbers(c, r)
+    _resumes_to_the_sets_numbers(c, r, tmp_path / "ckpt.npz")
+    hyper = jax.tree.map(lambda x: np.full(RUNS, x, np.float32), c.hyper())._replace(pool_latest=np.float32([0.0, 1.0, 0.5]))
+    mixed = run(c, keys(), hyper=hyper, progress=False, stop_when_solved=False)  # the set's program: the share is traced
+    assert np.asarray(mixed.carry.replay.size).tolist()[:2] == [c.total_steps, 2 * c.total_steps]
+    assert float(mixed.carry.pool.rating[1]) == 1200.0  # never played a past self
 
 
 def test_brax_mjx_state_runs_chunk_after_chunk_on_every_device_and_resumes_to_the_sets_numbers(tmp_path):

@@ -18,5 +18,8 @@ SAMPLING = ("sac", "masac", "crossq")
 """The algorithms that explore by sampling their own policy: they read no noise settings."""
 TARGETLESS = ("crossq",)
 """The algorithms without target networks: they read no tau."""
+SHARED = ("ddpg", "td3", "sac", "crossq")
+"""The algorithms whose one learner drives every agent (it samples agent transitions): the
+ones that can play against past selves of itself (``Config.opponent``)."""
 
-__all__ = ["AGENTS", "SAMPLING", "TARGETLESS", "Agent", "Spec"]
+__all__ = ["AGENTS", "SAMPLING", "SHARED", "TARGETLESS", "Agent", "Spec"]
