@@ -66,6 +66,12 @@ def _tennis(max_steps: int | None, ball_velocity_bug: bool = True):
     return Tennis(ball_velocity_bug=ball_velocity_bug, max_steps=max_steps or MAX_STEPS)
 
 
+def _tennis_competitive(max_steps: int | None):
+    from envs.tennis_competitive import MAX_STEPS, TennisCompetitive
+
+    return TennisCompetitive(max_steps or MAX_STEPS)
+
+
 def _mpe(name: str):
     def make(max_steps: int | None):
         from envs.mpe import MPE
@@ -125,6 +131,9 @@ class EnvEntry:
 ENVS = {
     "tennis": EnvEntry(_tennis, 2, Task("max", 100, 0.5, (0.5, 2.0)), "Unity ML-Agents v0.4 Tennis (the Udacity build)",
                        options=("ball_velocity_bug",)),
+    # zero-sum: a point per episode, scored as racket A's return (+1 won, -1 lost, 0 drawn at the limit)
+    "tennis-competitive": EnvEntry(_tennis_competitive, 2, Task("sum", 100, None, teams=(("A", (0,)), ("B", (1,)))),
+                                   "Unity ML-Agents 0.14-1.x Tennis, zero-sum (a point per episode, +1/-1)", builtin=True),
     "jaxmarl/MPE_simple_spread_v3": EnvEntry(_mpe("MPE_simple_spread_v3"), 3, Task("mean", 100, None),
                                              "JaxMARL's MPE simple_spread, 3 agents, continuous actions"),
     "jaxmarl/MPE_simple_reference_v3": EnvEntry(_mpe("MPE_simple_reference_v3"), 2, Task("mean", 100, None),

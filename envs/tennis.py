@@ -196,27 +196,43 @@ def _pack(b: _Bodies) -> TennisPhysics:
     )
 
 
-def _ball_racket_contact(u, y, ball_u, ball_y):
-    """Circle vs one racket's oriented box, in the agent's mirrored frame.
+def box_contact(du, dy, axis_n, axis_f, half_n, half_f, radius):
+    """A circle of ``radius`` centred (du, dy) from a box's centre against the box whose unit
+    axes are ``axis_n`` and ``axis_f`` (pairs of floats or arrays), with those half sizes.
 
-    Returns the contact normal (n_u, n_y), pointing from the racket to the ball, and the depth
+    Returns the contact normal (n_u, n_y), pointing from the box to the circle, and the depth
     (> 0 when touching)."""
-    du = ball_u - (u + CENTRE_OFFSET[0])
-    dy = ball_y - (y + CENTRE_OFFSET[1])
-    p_n = du * NORMAL[0] + dy * NORMAL[1]
-    p_f = du * FACE[0] + dy * FACE[1]
-    e_n = p_n - jnp.clip(p_n, -HALF_NORMAL, HALF_NORMAL)
-    e_f = p_f - jnp.clip(p_f, -HALF_FACE, HALF_FACE)
+    p_n = du * axis_n[0] + dy * axis_n[1]
+    p_f = du * axis_f[0] + dy * axis_f[1]
+    e_n = p_n - jnp.clip(p_n, -half_n, half_n)
+    e_f = p_f - jnp.clip(p_f, -half_f, half_f)
     dist = jnp.sqrt(e_n**2 + e_f**2)
     outside = dist > 1e-6
     safe = jnp.where(outside, dist, 1.0)
     # Centre inside the box (a fast racket overran the ball): push out through the nearest face.
-    gap_n, gap_f = HALF_NORMAL - jnp.abs(p_n), HALF_FACE - jnp.abs(p_f)
+    gap_n, gap_f = half_n - jnp.abs(p_n), half_f - jnp.abs(p_f)
     through_n = gap_n < gap_f
     l_n = jnp.where(outside, e_n / safe, jnp.where(through_n, jnp.where(p_n >= 0, 1.0, -1.0), 0.0))
     l_f = jnp.where(outside, e_f / safe, jnp.where(through_n, 0.0, jnp.where(p_f >= 0, 1.0, -1.0)))
-    depth = jnp.where(outside, BALL_RADIUS - dist, BALL_RADIUS + jnp.minimum(gap_n, gap_f))
-    return l_n * NORMAL[0] + l_f * FACE[0], l_n * NORMAL[1] + l_f * FACE[1], depth
+    depth = jnp.where(outside, radius - dist, radius + jnp.minimum(gap_n, gap_f))
+    return l_n * axis_n[0] + l_f * axis_f[0], l_n * axis_n[1] + l_f * axis_f[1], depth
+
+
+def racket_impulse(ball_vu, ball_vy, vu, vy, n_u, n_y, touching, free_u, free_y):
+    """The normal impulse of a ball (mass BALL_MASS) on a racket (RACKET_MASS) along the contact
+    normal (n_u, n_y), restitution 1 at BOUNCE_THRESHOLD or more, where a racket pressed into
+    the floor or a wall cannot give way along that axis (``free_u``, ``free_y`` False): the
+    coupled contact PhysX's solver converges to; 0 unless touching and approaching."""
+    v_n = (ball_vu - vu) * n_u + (ball_vy - vy) * n_y
+    restitution = jnp.where(-v_n >= BOUNCE_THRESHOLD, 1.0, 0.0)
+    inv_mass = 1.0 / BALL_MASS + (jnp.where(free_u, n_u**2, 0.0) + jnp.where(free_y, n_y**2, 0.0)) / RACKET_MASS
+    return jnp.where(touching & (v_n < 0), -(1.0 + restitution) * v_n / inv_mass, 0.0)
+
+
+def _ball_racket_contact(u, y, ball_u, ball_y):
+    """Circle vs one racket's oriented box, in the agent's mirrored frame: ``box_contact``."""
+    return box_contact(ball_u - (u + CENTRE_OFFSET[0]), ball_y - (y + CENTRE_OFFSET[1]), NORMAL, FACE, HALF_NORMAL, HALF_FACE,
+                       BALL_RADIUS)
 
 
 def _substep(b: _Bodies, action: jax.Array):
@@ -258,10 +274,7 @@ def _substep(b: _Bodies, action: jax.Array):
         touching = depth > 0
         free_u = ~(at_back & (n_u > 0))
         free_y = ~(at_floor & (n_y > 0))
-        v_n = (m[i] * bvx - vu) * n_u + (bvy - vy) * n_y
-        restitution = jnp.where(-v_n >= BOUNCE_THRESHOLD, 1.0, 0.0)
-        inv_mass = 1.0 / BALL_MASS + (jnp.where(free_u, n_u**2, 0.0) + jnp.where(free_y, n_y**2, 0.0)) / RACKET_MASS
-        impulse = jnp.where(touching & (v_n < 0), -(1.0 + restitution) * v_n / inv_mass, 0.0)
+        impulse = racket_impulse(m[i] * bvx, bvy, vu, vy, n_u, n_y, touching, free_u, free_y)
         kicked = kicked | (impulse > 0)
         d_bvx = d_bvx + m[i] * impulse * n_u / BALL_MASS
         d_bvy = d_bvy + impulse * n_y / BALL_MASS

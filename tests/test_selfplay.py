@@ -82,7 +82,7 @@ def test_self_play_is_refused_where_it_cannot_be_played():
                              (dict(pool_swap_every=2.5), "pool_swap_every=2.5: must be a whole number")):
         with pytest.raises(ValueError, match=message):
             base.replace(opponent="pool", **changes)
-    with pytest.raises(ValueError, match="opponent='pool': read with env=evojax/slimevolley-2p only"):
+    with pytest.raises(ValueError, match="opponent='pool': read with env=tennis-competitive/evojax/slimevolley-2p only"):
         Config(opponent="pool")
     with pytest.raises(ValueError, match="pool_window=3: read with opponent=pool only"):
         base.replace(pool_window=3)
