@@ -95,3 +95,19 @@ def table(headers: list[str], rows: list[list]) -> str:
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
     fmt = lambda r: "| " + " | ".join(c.rjust(w) for c, w in zip(r, widths)) + " |"
     return "\n".join([fmt(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [fmt(r) for r in cells[1:]])
+
+
+def final_greedy_scores(c, carry, seeds: int, games: int) -> list:
+    """Each of ``seeds`` runs' final greedy policy (its agent state in ``carry``, leading runs
+    axis) over ``games`` episodes of ``c``'s env, each from its own reset, against the game's
+    built-in policy where it has one: one (games,) array of scores per seed, the same resets for
+    every policy."""
+    import numpy as np
+
+    from jaxddpg import greedy
+    from jaxddpg.loop import build, greedy_start
+
+    env, task, _, agent = build(c)
+    play = jax.jit(lambda actor, keys: greedy.play(env, task, lambda obs: agent.policy(actor, obs), keys, greedy_start(c, env))[0])
+    keys = jax.random.split(jax.random.PRNGKey(10_000), games)
+    return [np.asarray(play(agent.export(jax.tree.map(lambda x: x[i], carry.agent))["actor"], keys)) for i in range(seeds)]

@@ -2,8 +2,8 @@
 
 Any algorithm's saved run: plays ``--episodes`` full episodes (vmapped, each from a fresh
 start; on a two-seat game with a built-in policy, against it), prints the mean episode score
-under the env's task (Tennis: the Udacity score, max over agents), and for Tennis renders the
-first one to ``DIR/match.gif``.
+under the env's task (Tennis: the Udacity score, max over agents), and for either Tennis
+renders the first one to ``DIR/match.gif``.
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import jax
 import numpy as np
 import tyro
 
-from envs.render import render_frames, write_gif
+from envs.render import COURTS, render_frames, write_gif
 from jaxddpg import compile_cache, greedy
 from jaxddpg.artifacts import atomic_write, load_networks, load_run
 from jaxddpg.config import check_count
@@ -46,8 +46,9 @@ def play(config, actor_vars, key: jax.Array, episodes: int):
     env, task, _, agent = build(config)
     policy = lambda obs: agent.policy(actor_vars, obs)
     keys = jax.random.split(key, episodes)
-    scores, lengths = jax.jit(lambda k: greedy.play(env, task, policy, k, greedy_start(config, env)))(keys)
-    traj = jax.jit(lambda k: greedy.trajectory(env, policy, k))(keys[0])
+    start = greedy_start(config, env)
+    scores, lengths = jax.jit(lambda k: greedy.play(env, task, policy, k, start))(keys)
+    traj = jax.jit(lambda k: greedy.trajectory(env, policy, k, start))(keys[0])
     first = jax.tree.map(lambda x: np.asarray(x[: int(lengths[0])]), traj)
     return np.asarray(scores), np.asarray(lengths), first
 
@@ -74,7 +75,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     scores, lengths, first = play(config, actor_vars, jax.random.PRNGKey(args.seed), args.episodes)
-    gif = write_gif(render_frames(first), args.gif or Path(args.run) / "match.gif") if config.env == "tennis" else None
+    gif = write_gif(render_frames(first), args.gif or Path(args.run) / "match.gif") if type(first) in COURTS else None
     summary = {"algorithm": config.algorithm, "env": config.env, "episodes": args.episodes, "mean_score": float(scores.mean()),
                "median_score": float(np.median(scores)), "mean_length": float(lengths.mean()),
                "gif": None if gif is None else str(gif)}

@@ -41,11 +41,12 @@ def play(env, task: Task, policy: Callable, keys: jax.Array, start: Callable | N
     return task.episode_score(final.info["returns"]), final.info["steps"]
 
 
-def trajectory(env, policy: Callable, key: jax.Array):
+def trajectory(env, policy: Callable, key: jax.Array, start: Callable | None = None):
     """The pipeline states (env.max_steps, ...) of the episode ``play`` plays for ``key``
-    (after its end, the final state repeats), for rendering."""
+    with the same ``start`` (after its end, the final state repeats), for rendering."""
     step = _step(env, policy)
     first = jax.tree.map(lambda x: x[None], env.reset(key))
+    first = first if start is None else start(first)
 
     def body(s, _):
         nxt = step(s)

@@ -170,3 +170,16 @@ def test_the_scripted_opponent_keeps_a_rally_going_and_takes_a_seat_until_the_re
     done, _, returns = jax.jit(run, static_argnums=2)(s, jnp.array([False, True]), 300)
     won = np.asarray(returns)[np.asarray(done) > 0]
     assert len(won) > 64 and (won[:, 1] > 0).mean() > 0.9
+
+
+def test_a_rally_renders_on_its_own_court():
+    from envs.render import render_frames
+
+    s = ENV.seat_builtin(ENV.reset(jax.random.PRNGKey(1)), jnp.array([True, True]))
+    _, traj = jax.lax.scan(lambda s, _: (n := ENV.step(s, jnp.zeros((2, 3))), n.pipeline_state), s, None, length=30)
+    frames = render_frames(traj, width=240)
+    assert frames.shape[:2] == (30, 135) and frames.dtype == np.uint8
+    yellow = (frames[..., 0] > 200) & (frames[..., 1] > 170) & (frames[..., 2] < 80)
+    assert yellow.any(axis=(1, 2)).all() and not np.array_equal(frames[0], frames[-1])
+    with pytest.raises(TypeError, match="draws Tennis physics"):
+        render_frames(traj.ball_pos)
