@@ -1,7 +1,8 @@
 """Zero-sum Tennis by self-play only: Elo over training, the score against the scripted player, a league.
 
 Each --algorithms (default: the four an opponent pool can seat) trains --seeds seeds on
-``tennis-competitive --opponent pool`` for --total-steps env steps: against its latest self
+``tennis-competitive --opponent pool`` for --total-steps env steps of --num-envs points in
+parallel: against its latest self
 or its past selves only, a snapshot every --total-steps / SNAPSHOTS env steps (ML-Agents'
 window 10, swap every 2000 and half the games against the latest stay). After every chunk
 each seed plays EVAL_POINTS greedy points against the scripted player, which it never meets
@@ -14,7 +15,7 @@ benchmarks/results/tennis_competitive.json, a table, tennis_competitive.png (in-
 greedy score over training), tennis_competitive_league.png and tennis_competitive.gif (the
 best final policy's first point against the scripted player).
 
-    python -m benchmarks.tennis_competitive [--seeds 8] [--total-steps 50000] [--algorithms sac td3]
+    python -m benchmarks.tennis_competitive [--seeds 8] [--total-steps 10000] [--num-envs 16] [--algorithms sac td3]
 """
 from __future__ import annotations
 
@@ -47,9 +48,9 @@ FINAL_POINTS = 1000
 LEAGUE_POINTS = 20
 
 
-def config(algorithm: str, total_steps: int) -> Config:
-    return Config(algorithm=algorithm, env=ENV, opponent="pool", total_steps=total_steps, chunk_steps=total_steps // EVALUATIONS,
-                  eval_episodes=EVAL_POINTS, pool_save_every=total_steps // SNAPSHOTS)
+def config(algorithm: str, total_steps: int, num_envs: int) -> Config:
+    return Config(algorithm=algorithm, env=ENV, opponent="pool", total_steps=total_steps, num_envs=num_envs,
+                  chunk_steps=total_steps // EVALUATIONS, eval_episodes=EVAL_POINTS, pool_save_every=total_steps // SNAPSHOTS)
 
 
 def actors(c: Config, carry, seeds: int) -> list:
@@ -57,14 +58,14 @@ def actors(c: Config, carry, seeds: int) -> list:
     return [agent.export(jax.tree.map(lambda x: x[i], carry.agent))["actor"] for i in range(seeds)]
 
 
-def measure(algorithm: str, seeds: int, total_steps: int) -> tuple[dict, list]:
-    c = config(algorithm, total_steps)
+def measure(algorithm: str, seeds: int, total_steps: int, num_envs: int) -> tuple[dict, list]:
+    c = config(algorithm, total_steps, num_envs)
     r = run(c, np.stack([jax.random.PRNGKey(s) for s in range(seeds)]), progress=True, stop_when_solved=False)
     final = final_greedy_scores(c, r.carry, seeds, FINAL_POINTS)
     steps = r.greedy_step[0].astype(int)
     elo = np.asarray(r.log.metrics["elo"])[:, steps - 1]  # the rating after each chunk's last step
     means = [float(f.mean()) for f in final]
-    out = {"algorithm": algorithm, "seeds": seeds, "total_steps": total_steps, "final_mean": means,
+    out = {"algorithm": algorithm, "seeds": seeds, "total_steps": total_steps, "num_envs": num_envs, "final_mean": means,
            "final_won": [float((f > 0).mean()) for f in final], "final_iqm": iqm_interval(means)._asdict(),
            "elo_final": elo[:, -1].tolist(), "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
            "curve": {"env_steps": steps.tolist(), "elo": elo.tolist(), "greedy": r.greedy_score.tolist()}}
@@ -73,10 +74,10 @@ def measure(algorithm: str, seeds: int, total_steps: int) -> tuple[dict, list]:
 
 def play_league(trained: dict[str, list]) -> list[dict]:
     """Every seed of every algorithm and the scripted player, round-robin: league.table's rows."""
-    env, task, _, _ = build(config(next(iter(trained)), EVALUATIONS))
+    env, task, _, _ = build(config(next(iter(trained)), EVALUATIONS, 1))
     players = []
     for algorithm, variables in trained.items():
-        agent = build(config(algorithm, EVALUATIONS)).agent
+        agent = build(config(algorithm, EVALUATIONS, 1)).agent
         act = lambda v, obs, agent=agent: agent.policy(v, jnp.repeat(obs[:, None], 2, 1))[:, 0]
         players += [league.Player(f"{algorithm}-{i}", act, v, False, algorithm) for i, v in enumerate(variables)]
     players.append(league.builtin_player())
@@ -86,7 +87,7 @@ def play_league(trained: dict[str, list]) -> list[dict]:
 
 
 def match_gif(algorithm: str, actor, total_steps: int):
-    c = config(algorithm, total_steps)
+    c = config(algorithm, total_steps, 1)
     env, task, _, agent = build(c)
     policy, start, key = (lambda obs: agent.policy(actor, obs)), greedy_start(c, env), jax.random.PRNGKey(7)
     length = int(greedy.play(env, task, policy, key[None], start)[1][0])
@@ -102,7 +103,7 @@ def _iqm(m: dict) -> str:
 def row(m: dict, elo: dict) -> list:
     e = np.asarray(m["elo_final"])
     mine = [r["elo"] for r in elo if r["player"].rsplit("-", 1)[0] == m["algorithm"]]
-    return [m["algorithm"], f"{m['total_steps']:,}", str(m["seeds"]), _iqm(m), f"{np.mean(m['final_won']):.3f}",
+    return [m["algorithm"], f"{m['total_steps']:,} x {m['num_envs']}", str(m["seeds"]), _iqm(m), f"{np.mean(m['final_won']):.3f}",
             f"{np.median(e):.0f} [{np.percentile(e, 25):.0f}, {np.percentile(e, 75):.0f}]",
             f"{np.median(mine):.0f}" if mine else "-", f"{m['wall_seconds']:.0f}"]
 
@@ -110,14 +111,15 @@ def row(m: dict, elo: dict) -> list:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=8)
-    parser.add_argument("--total-steps", type=count, default=50_000)
+    parser.add_argument("--total-steps", type=count, default=10_000)
+    parser.add_argument("--num-envs", type=count, default=16)
     parser.add_argument("--algorithms", nargs="+", choices=SHARED, default=list(SHARED))
     args = parser.parse_args()
     if args.total_steps < max(EVALUATIONS, SNAPSHOTS):
         parser.error(f"--total-steps {args.total_steps}: must be >= {max(EVALUATIONS, SNAPSHOTS)}, one chunk per evaluation")
     results, trained = {}, {}
     for algorithm in args.algorithms:
-        results[algorithm], trained[algorithm] = measure(algorithm, args.seeds, args.total_steps)
+        results[algorithm], trained[algorithm] = measure(algorithm, args.seeds, args.total_steps, args.num_envs)
         write("tennis_competitive", {"final_points": FINAL_POINTS, "results": results})
     rows = play_league(trained)
     league.plot(RESULTS / "tennis_competitive_league.png", rows)
@@ -131,7 +133,7 @@ def main() -> None:
         "Elo against the pool, in the loop": (None, {m["algorithm"]: (x(m), m["curve"]["elo"]) for m in results.values()}),
         "score against the scripted player": (0.0, {m["algorithm"]: (x(m), m["curve"]["greedy"]) for m in results.values()}),
     }, "env steps", f"Elo / mean of {EVAL_POINTS} greedy points")
-    print(table(["algorithm", "env steps", "seeds", f"score vs scripted over {FINAL_POINTS} points, IQM [95%]", "points won",
+    print(table(["algorithm", "env steps x envs", "seeds", f"score vs scripted over {FINAL_POINTS} points, IQM [95%]", "points won",
                  "in-loop Elo at the end, median [IQR]", "league Elo, median", "wall s"], [row(m, rows) for m in results.values()]))
 
 
