@@ -192,14 +192,15 @@ def _substep(ps: CompetitivePhysics, action: jax.Array):
         pose = jnp.minimum(u, T.HALF_COURT_LIMIT)
         n_u, n_y, depth, ru, ry = _racket_contact(m[i] * bx0 - u_prev, by0 - y_prev, m[i] * bx - pose, by - y, tilt)
         touching = depth > 0
-        impulse = T.racket_impulse(m[i] * bvx, bvy, vu, vy, n_u, n_y, touching, ~(at_back & (n_u > 0)), ~(at_floor & (n_y > 0)))
+        free_u, free_y = ~(at_back & (n_u > 0)), ~(at_floor & (n_y > 0))
+        impulse = T.racket_impulse(m[i] * bvx, bvy, vu, vy, n_u, n_y, touching, free_u, free_y)
         kicked = kicked | (impulse > 0)
         d_bvx, d_bvy = d_bvx + m[i] * impulse * n_u / T.BALL_MASS, d_bvy + impulse * n_y / T.BALL_MASS
         at_u, at_y = pose + ru + depth * n_u, y + ry + depth * n_y
         d_bx = d_bx + jnp.where(touching, m[i] * at_u - bx, 0.0)
         d_by = d_by + jnp.where(touching, at_y - by, 0.0)
-        vu = vu - jnp.where(~(at_back & (n_u > 0)), impulse * n_u / T.RACKET_MASS, 0.0)
-        vy = vy - jnp.where(~(at_floor & (n_y > 0)), impulse * n_y / T.RACKET_MASS, 0.0)
+        vu = vu - jnp.where(free_u, impulse * n_u / T.RACKET_MASS, 0.0)
+        vy = vy - jnp.where(free_y, impulse * n_y / T.RACKET_MASS, 0.0)
         new_rackets.append((m[i] * u, y, m[i] * vu, vy, tilt))
         touch.append(touching)
     bvx, bvy, bx, by = bvx + d_bvx, bvy + d_bvy, bx + d_bx, by + d_by
