@@ -97,11 +97,23 @@ def table(headers: list[str], rows: list[list]) -> str:
     return "\n".join([fmt(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [fmt(r) for r in cells[1:]])
 
 
+def iqm_text(iq: dict, digits: int) -> str:
+    """An ``iqm_interval`` record as "IQM [low, high]" at ``digits`` decimals ("-" where none)."""
+    return "-" if iq["value"] is None else f"{iq['value']:.{digits}f} [{iq['low']:.{digits}f}, {iq['high']:.{digits}f}]"
+
+
+def final_actors(c, carry, seeds: int) -> list:
+    """The actor variables of each of ``seeds`` runs of ``c`` (agent states in ``carry``, leading runs axis)."""
+    from jaxddpg.loop import build
+
+    agent = build(c).agent
+    return [agent.export(jax.tree.map(lambda x: x[i], carry.agent))["actor"] for i in range(seeds)]
+
+
 def final_greedy_scores(c, carry, seeds: int, games: int) -> list:
-    """Each of ``seeds`` runs' final greedy policy (its agent state in ``carry``, leading runs
-    axis) over ``games`` episodes of ``c``'s env, each from its own reset, against the game's
-    built-in policy where it has one: one (games,) array of scores per seed, the same resets for
-    every policy."""
+    """Each of ``seeds`` runs' final greedy policy (``final_actors``) over ``games`` episodes of
+    ``c``'s env, each from its own reset, against the game's built-in policy where it has one:
+    one (games,) array of scores per seed, the same resets for every policy."""
     import numpy as np
 
     from jaxddpg import greedy
@@ -110,4 +122,4 @@ def final_greedy_scores(c, carry, seeds: int, games: int) -> list:
     env, task, _, agent = build(c)
     play = jax.jit(lambda actor, keys: greedy.play(env, task, lambda obs: agent.policy(actor, obs), keys, greedy_start(c, env))[0])
     keys = jax.random.split(jax.random.PRNGKey(10_000), games)
-    return [np.asarray(play(agent.export(jax.tree.map(lambda x: x[i], carry.agent))["actor"], keys)) for i in range(seeds)]
+    return [np.asarray(play(actor, keys)) for actor in final_actors(c, carry, seeds)]

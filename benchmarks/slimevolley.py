@@ -28,7 +28,7 @@ compile_cache.enable()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import RESULTS, count, final_greedy_scores, table, write  # noqa: E402
+from benchmarks.common import RESULTS, count, final_greedy_scores, iqm_text, table, write  # noqa: E402
 from jaxddpg import Config, report  # noqa: E402
 from jaxddpg.agents import SHARED  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
@@ -66,18 +66,13 @@ def measure(algorithm: str, way: str, seeds: int, total_steps: int, num_envs: in
             "greedy_curve": {"env_steps": r.greedy_step[0].tolist(), "scores": r.greedy_score.tolist()}}
 
 
-def _iqm(m: dict) -> str:
-    iq = m["final_iqm"]
-    return "-" if iq["value"] is None else f"{iq['value']:.2f} [{iq['low']:.2f}, {iq['high']:.2f}]"
-
-
 def row(m: dict) -> list:
     games = m["num_envs"]  # game steps per env step
     passed = [f"{m['rows'][n]['reached']}/{m['seeds']}, " + ("-" if m["rows"][n]["km_median_steps"] is None else
                                                              f"{m['rows'][n]['km_median_steps'] * games:,.0f} game steps / "
                                                              f"{m['rows'][n]['km_median_seconds']:.0f} s")
               for n in TABLE]
-    return [m["algorithm"], m["way"], f"{m['total_steps'] * games:,}", str(m["seeds"]), _iqm(m), *passed]
+    return [m["algorithm"], m["way"], f"{m['total_steps'] * games:,}", str(m["seeds"]), iqm_text(m["final_iqm"], 2), *passed]
 
 
 def main() -> None:

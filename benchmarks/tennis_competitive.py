@@ -28,10 +28,9 @@ set_up_process()
 compile_cache.enable()
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import RESULTS, count, final_greedy_scores, table, write  # noqa: E402
+from benchmarks.common import RESULTS, count, final_actors, final_greedy_scores, iqm_text, table, write  # noqa: E402
 from envs.render import render_frames, write_gif  # noqa: E402
 from jaxddpg import Config, greedy, league, report  # noqa: E402
 from jaxddpg.agents import SHARED  # noqa: E402
@@ -53,11 +52,6 @@ def config(algorithm: str, total_steps: int, num_envs: int) -> Config:
                   chunk_steps=total_steps // EVALUATIONS, eval_episodes=EVAL_POINTS, pool_save_every=total_steps // SNAPSHOTS)
 
 
-def actors(c: Config, carry, seeds: int) -> list:
-    agent = build(c).agent
-    return [agent.export(jax.tree.map(lambda x: x[i], carry.agent))["actor"] for i in range(seeds)]
-
-
 def measure(algorithm: str, seeds: int, total_steps: int, num_envs: int) -> tuple[dict, list]:
     c = config(algorithm, total_steps, num_envs)
     r = run(c, np.stack([jax.random.PRNGKey(s) for s in range(seeds)]), progress=True, stop_when_solved=False)
@@ -69,7 +63,7 @@ def measure(algorithm: str, seeds: int, total_steps: int, num_envs: int) -> tupl
            "final_won": [float((f > 0).mean()) for f in final], "final_iqm": iqm_interval(means)._asdict(),
            "elo_final": elo[:, -1].tolist(), "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
            "curve": {"env_steps": steps.tolist(), "elo": elo.tolist(), "greedy": r.greedy_score.tolist()}}
-    return out, actors(c, r.carry, seeds)
+    return out, final_actors(c, r.carry, seeds)
 
 
 def play_league(trained: dict[str, list]) -> list[dict]:
@@ -78,8 +72,7 @@ def play_league(trained: dict[str, list]) -> list[dict]:
     players = []
     for algorithm, variables in trained.items():
         agent = build(config(algorithm, EVALUATIONS, 1)).agent
-        act = lambda v, obs, agent=agent: agent.policy(v, jnp.repeat(obs[:, None], 2, 1))[:, 0]
-        players += [league.Player(f"{algorithm}-{i}", act, v, False, algorithm) for i, v in enumerate(variables)]
+        players += [league.agent_player(f"{algorithm}-{i}", agent, v, 2, algorithm) for i, v in enumerate(variables)]
     players.append(league.builtin_player())
     right, left, points = league.play(env, task, players, LEAGUE_POINTS, jax.random.PRNGKey(0))
     names = [p.name for p in players]
@@ -95,15 +88,10 @@ def match_gif(algorithm: str, actor, total_steps: int):
     return write_gif(render_frames(jax.tree.map(lambda x: x[:length], traj)), RESULTS / "tennis_competitive.gif")
 
 
-def _iqm(m: dict) -> str:
-    iq = m["final_iqm"]
-    return "-" if iq["value"] is None else f"{iq['value']:.3f} [{iq['low']:.3f}, {iq['high']:.3f}]"
-
-
 def row(m: dict, elo: dict) -> list:
     e = np.asarray(m["elo_final"])
     mine = [r["elo"] for r in elo if r["player"].rsplit("-", 1)[0] == m["algorithm"]]
-    return [m["algorithm"], f"{m['total_steps']:,} x {m['num_envs']}", str(m["seeds"]), _iqm(m), f"{np.mean(m['final_won']):.3f}",
+    return [m["algorithm"], f"{m['total_steps']:,} x {m['num_envs']}", str(m["seeds"]), iqm_text(m["final_iqm"], 3), f"{np.mean(m['final_won']):.3f}",
             f"{np.median(e):.0f} [{np.percentile(e, 25):.0f}, {np.percentile(e, 75):.0f}]",
             f"{np.median(mine):.0f}" if mine else "-", f"{m['wall_seconds']:.0f}"]
 

@@ -83,9 +83,14 @@ def run_player(run: Path, env, name: str) -> Player:
     if (spec.obs_size, spec.action_size) != (env.observation_size, env.action_size):
         raise ValueError(f"{run}: trained on {config.env} (a seat observes {spec.obs_size} and acts with {spec.action_size}); "
                          f"the league's game seats observe {env.observation_size} and act with {env.action_size}")
-    n = spec.num_agents
-    act = lambda v, obs: agent.policy(v, jnp.repeat(obs[:, None], n, 1))[:, 0]  # each agent reads its own row
     kind = json.dumps({k: v for k, v in config_dict(config).items() if k != "total_steps"}, sort_keys=True)
+    return agent_player(name, agent, variables, spec.num_agents, kind)
+
+
+def agent_player(name: str, agent, variables, num_agents: int, kind: str) -> Player:
+    """Agent 0 of a trained ``agent`` (its actor ``variables``, ``num_agents`` agents) as a
+    player of either seat: every agent reads the seat's observation, agent 0's move is played."""
+    act = lambda v, obs: agent.policy(v, jnp.repeat(obs[:, None], num_agents, 1))[:, 0]
     return Player(name, act, variables, False, kind)
 
 
