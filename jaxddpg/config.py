@@ -25,11 +25,13 @@ TARGETED = tuple(a for a in AGENTS if a not in TARGETLESS)
 """The algorithms with target networks, which tau moves."""
 
 
-def traced(default: float, **read_with: tuple[str, ...]):
+def traced(default: float, space: tuple[float, float, str] | None = None, **read_with: tuple[str, ...]):
     """A hyperparameter that changes no array shape: a traced scalar of the compiled program, so
-    a sweep's values of it share one compile. ``read_with``: the settings under which a run
-    reads it, as field=values (``algorithm=("td3",)``; none: every run)."""
-    return field(default=default, metadata={"traced": True, "read_with": read_with})
+    a sweep's values of it share one compile. space: (low, high, "log" or "linear"), the range
+    a search draws it from (``jaxddpg.space``; None: a search needs one given). ``read_with``:
+    the settings under which a run reads it, as field=values (``algorithm=("td3",)``; none:
+    every run)."""
+    return field(default=default, metadata={"traced": True, "read_with": read_with, "space": space})
 
 
 def option(default, **read_with: tuple[str, ...]):
@@ -75,22 +77,22 @@ class Config:
     """Replay sampling: uniform, or prioritized (Schaul et al. 2016, proportional: a sample's
     probability goes as (|TD error| + per_eps) ** per_alpha, its critic loss is weighted by
     importance weights with exponent per_beta annealed to 1)."""
-    per_alpha: float = traced(0.6, replay=("prioritized",))
+    per_alpha: float = traced(0.6, (0.0, 1.0, "linear"), replay=("prioritized",))
     """prioritized: how strongly priorities shape sampling (0: uniform)."""
-    per_beta: float = traced(0.4, replay=("prioritized",))
+    per_beta: float = traced(0.4, (0.0, 1.0, "linear"), replay=("prioritized",))
     """prioritized: the importance-weight exponent at the start, raised linearly to 1 at total_steps."""
     per_eps: float = traced(1e-6, replay=("prioritized",))
     """prioritized: added to |TD error| so no transition's priority is 0."""
-    gamma: float = traced(0.99)
+    gamma: float = traced(0.99, (0.9, 0.999, "linear"))
     """Discount factor."""
-    lr_actor: float = traced(1e-3)
+    lr_actor: float = traced(1e-3, (1e-5, 1e-2, "log"))
     """Adam learning rate of the actor (the write-up: 5e-4)."""
-    lr_critic: float = traced(1e-3)
+    lr_critic: float = traced(1e-3, (1e-5, 1e-2, "log"))
     """Adam learning rate of the critic."""
-    weight_decay: float = traced(0.0)
+    weight_decay: float = traced(0.0, (1e-7, 1e-3, "log"))
     """L2 weight decay of the critic, added to its gradient as torch Adam's weight_decay does
     (the write-up: 1e-4, which made most runs here collapse to a racket that never touches the ball)."""
-    tau: float = traced(2e-2, algorithm=TARGETED)
+    tau: float = traced(2e-2, (1e-3, 0.2, "log"), algorithm=TARGETED)
     """Soft target update rate, target <- tau * online + (1 - tau) * target after each update
     (the write-up: 1e-3)."""
     tau_early: float = traced(0.0, algorithm=TARGETED)
@@ -98,7 +100,7 @@ class Config:
     A public Tennis DDPG by the write-up's author sets tau 0.2 below 0.15, then 0.045."""
     tau_early_below: float = traced(0.15, algorithm=TARGETED)
     """The 100-episode average under which tau_early applies."""
-    grad_clip: float = traced(1.0)
+    grad_clip: float = traced(1.0, (0.1, 10.0, "log"))
     """Global-norm clip of the critic gradient (the write-up clipped the critic); 0 disables it."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden-layer widths of both the actor and the critic."""
@@ -108,23 +110,23 @@ class Config:
     (crossq's placement, which crossq always uses)."""
     noise: str = option("ou", algorithm=NOISY)
     """Exploration noise: ou (Ornstein-Uhlenbeck, per agent and per env) or gaussian."""
-    ou_theta: float = traced(0.15, algorithm=NOISY, noise=("ou",))
+    ou_theta: float = traced(0.15, (0.01, 1.0, "log"), algorithm=NOISY, noise=("ou",))
     """OU mean reversion per env step."""
-    ou_sigma: float = traced(0.3, algorithm=NOISY)
+    ou_sigma: float = traced(0.3, (0.05, 1.0, "log"), algorithm=NOISY)
     """OU (or Gaussian) exploration noise scale (the write-up: 0.2)."""
-    noise_decay: float = traced(0.9999, algorithm=NOISY)
+    noise_decay: float = traced(0.9999, (0.999, 1.0, "linear"), algorithm=NOISY)
     """Noise scale multiplier per env step (1 keeps it constant); 0.9999 leaves 37% of the
     noise after 10k env steps and reaches the floor after 30k."""
-    noise_min: float = traced(0.05, algorithm=NOISY)
+    noise_min: float = traced(0.05, (0.0, 0.3, "linear"), algorithm=NOISY)
     """Floor of the decayed noise scale, as a fraction of the initial scale."""
     policy_delay: int | None = option(None, algorithm=("td3", "crossq"))
     """td3, crossq: critic updates per actor update (and td3's target update); None: the
     paper's, td3 2 (Fujimoto et al. 2018), crossq 3 (Bhatt et al. 2024)."""
-    target_noise: float = traced(0.2, algorithm=("td3",))
+    target_noise: float = traced(0.2, (0.05, 0.5, "log"), algorithm=("td3",))
     """td3: std of the Gaussian noise on the target action (target policy smoothing)."""
-    target_noise_clip: float = traced(0.5, algorithm=("td3",))
+    target_noise_clip: float = traced(0.5, (0.1, 1.0, "log"), algorithm=("td3",))
     """td3: the target noise is clipped to +-this."""
-    alpha_init: float = traced(0.01, algorithm=SAMPLING)
+    alpha_init: float = traced(0.01, (1e-3, 1.0, "log"), algorithm=SAMPLING)
     """sac, masac, crossq: the temperature alpha at the start, learned from there towards the
     target entropy -|A| (SB3 and CleanRL start at 1, an entropy bonus that outweighs Tennis's
     0.1 per hit for thousands of updates: docs/algorithms.md)."""
@@ -154,7 +156,7 @@ class Config:
     pool_swap_every: int = traced(2_000, opponent=("pool",))
     """pool: an env draws a new opponent when an episode starts at least this many env steps
     after its last draw (ML-Agents' swap_steps; 0: every episode)."""
-    pool_latest: float = traced(0.5, opponent=("pool",))
+    pool_latest: float = traced(0.5, (0.0, 1.0, "linear"), opponent=("pool",))
     """pool: the share of draws that pick the latest learner (ML-Agents' play_against_latest_model_ratio)."""
     chunk_steps: int = 5_000
     """Env steps per compiled chunk: progress, checkpoints and the greedy evaluation happen between chunks."""

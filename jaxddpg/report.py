@@ -160,6 +160,20 @@ def plot_scores(path: Path, scores: np.ndarray, title: str, task) -> None:
     _save(fig, path)
 
 
+def plot_history(path: Path, trials: list[int], values: list[float], minimise: bool, ylabel: str) -> None:
+    """A search's trials in order: each finished trial's value, and the best so far."""
+    plt = _pyplot()
+    values = np.asarray(values, float)
+    best = np.minimum.accumulate(values) if minimise else np.maximum.accumulate(values)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.scatter(trials, values, s=14, label="trial")
+    ax.step(trials, best, where="post", color="C3", label="best so far")
+    ax.set_xlabel("trial")
+    ax.set_ylabel(ylabel)
+    ax.legend()
+    _save(fig, path)
+
+
 def plot_curves(path: Path, labels: list[str], scores_by_label: dict[str, list[np.ndarray]]) -> None:
     """Per config, across its runs: the per-episode scores (top) and the 100-episode average
     (bottom), as median lines with IQR bands while every run is going; below, each run's

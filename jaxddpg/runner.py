@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Callable, NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
 from tqdm.auto import tqdm
@@ -187,6 +188,20 @@ class ChunkReport(NamedTuple):
     hyper: object
 
 
+class Restart(NamedTuple):
+    """An ``on_chunk`` answer that hands runs' places to new runs, as a search does with the
+    trials it finished or pruned: run ``runs[j]`` starts afresh from key ``keys[j]`` with the
+    traced values of row j of ``hyper`` (a ``Config.hyper()`` record of (len(runs),)
+    arrays), from env step 0 with its own full budget, and each run in ``halt`` stops where it
+    is. The fresh states come from the compiled init and are written into the slots in place:
+    nothing recompiles. keys: (len(runs), 2) uint32."""
+
+    runs: np.ndarray
+    keys: np.ndarray
+    hyper: object
+    halt: np.ndarray = np.zeros(0, np.int64)
+
+
 class _Layout(NamedTuple):
     """Where each run's state lives: ``slots`` states, each holding ``width`` runs on each of
     ``devices`` devices (a leading axis of ``devices * width``, sharded by ``sharding``).
@@ -342,7 +357,9 @@ def run(
     which on CPU is as fast and gives every run the same numbers whatever the device layout
     ("auto": 1 on CPU, None elsewhere).
     on_chunk: called with a ``ChunkReport`` after every chunk (tracking, probes); a true
-    return stops the set after that chunk, as a stopping rule of the caller's.
+    return stops the set after that chunk, as a stopping rule of the caller's, and a
+    ``Restart`` starts new runs in the places of some (a run without a checkpoint only). The
+    set ends once no run has steps left.
     """
     check_count("checkpoint_every", checkpoint_every)
     check_seconds("checkpoint_seconds", checkpoint_seconds)
@@ -431,12 +448,15 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
     run_steps = layout.field(state.carry, "step")
     chunk = p.program.chunk(length, p.shapes)
     enough = False  # what on_chunk last said
+    places = _Places(p.keys, p.hyper, p.limits, layout.host(p.limits))  # what a Restart changes
     try:
         with _StopAfterChunk() as stop:
-            while (state.steps_done < config.total_steps and not enough
-                   and not (stop_when_solved and np.all(layout.field(state.carry, "solved_episode") >= 0))):
-                ran = min(length, config.total_steps - state.steps_done)  # a last, shorter chunk skips its tail
-                outs = [chunk(c, h, *lim) for c, h, lim in zip(state.carry, p.hyper, p.limits)]  # dispatched together
+            while not enough:
+                left = places.steps_left(run_steps, layout.field(state.carry, "solved_episode"))
+                if not left.any():
+                    break
+                ran = min(length, int(left.max()))  # a last, shorter chunk skips its tail
+                outs = [chunk(c, h, *lim) for c, h, lim in zip(state.carry, places.hyper, places.limits)]  # dispatched together
                 carry = [o[0] for o in outs]
                 log = jax.tree.map(lambda *xs: layout.join(xs)[:, :ran], *[o[1] for o in outs])
                 steps = layout.field(carry, "step")
@@ -463,7 +483,18 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                     saved_at, unsaved, saved_steps = time.perf_counter(), 0, state.steps_done
                 if on_chunk is not None:
                     small = layout.host([c.replace(replay=None) for c in carry])
-                    enough = bool(on_chunk(ChunkReport(state.steps_done, small, log, evaluation, stepped, seconds, layout.host(p.hyper))))
+                    answer = on_chunk(ChunkReport(state.steps_done, small, log, evaluation, stepped, seconds, layout.host(places.hyper)))
+                    if isinstance(answer, Restart):
+                        if checkpoint is not None:
+                            raise ValueError("a Restart needs a run without a checkpoint: its runs would no longer match it")
+                        places, carry = places.restart(p, carry, answer, config.total_steps)
+                        state = dataclasses.replace(state, carry=carry)
+                        run_steps = layout.field(carry, "step")
+                        left = places.steps_left(run_steps, layout.field(carry, "solved_episode"))
+                        bar.total = state.steps_done + int(left.max(initial=0))
+                        bar.refresh()
+                    else:
+                        enough = bool(answer)
                 if stop.requested:
                     if checkpoint is not None and unsaved:
                         _save(p, state, checkpoint, clock)
@@ -483,6 +514,49 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
     if checkpoint is not None and unsaved:
         _save(p, state, checkpoint, clock)
     return state
+
+
+class _Places(NamedTuple):
+    """Per slot, the keys, traced values and limits ((end, stop) per run) the chunks run
+    with, and the limits on the host ((runs,) each): a placement's, until a ``Restart``."""
+
+    keys: list
+    hyper: list
+    limits: list
+    host_limits: tuple
+
+    def steps_left(self, steps: np.ndarray, solved: np.ndarray) -> np.ndarray:
+        """(runs,) env steps each run has left: to its end, or none once it stopped solved."""
+        end, stop = self.host_limits
+        return np.where(stop & (solved >= 0), 0, np.maximum(end - steps, 0))
+
+    def restart(self, p: "_Placement", carry: list, r: Restart, total_steps: int) -> tuple["_Places", list]:
+        """The places after ``r`` and the slots' states with its runs fresh (``Restart``)."""
+        layout, runs = p.layout, np.asarray(r.runs, np.int64)
+        halt = np.asarray(r.halt, np.int64)
+        for name, rows in (("runs", runs), ("halt", halt)):
+            if rows.size and (rows.min() < 0 or rows.max() >= layout.runs or len(set(rows.tolist())) < rows.size):
+                raise ValueError(f"Restart.{name}={rows.tolist()}: must be distinct runs in [0, {layout.runs})")
+        keys = layout.join(self.keys)
+        keys[runs] = np.asarray(r.keys, keys.dtype).reshape(len(runs), *keys.shape[1:])
+        hyper = jax.tree.map(np.array, layout.host(self.hyper))
+        for name in hyper._fields:
+            getattr(hyper, name)[runs] = np.asarray(getattr(r.hyper, name), np.float32)
+        end, stop = (x.copy() for x in self.host_limits)
+        end[halt] = layout.field(carry, "step")[halt]
+        end[runs] = total_steps
+        fresh = np.zeros(layout.runs, bool)
+        fresh[runs] = True
+        placed_keys, placed_fresh, overwrite = layout.place(keys), layout.place(fresh), _placed(_overwrite, layout.sharding)
+        carry = [overwrite(c, p.program.init(k), m) if layout.split(fresh)[i].any() else c
+                 for i, (c, k, m) in enumerate(zip(carry, placed_keys, placed_fresh))]
+        return _Places(placed_keys, layout.place(hyper), layout.place((end, stop)), (end, stop)), carry
+
+
+@functools.partial(jax.jit, donate_argnums=0)
+def _overwrite(carry, fresh, mask):
+    """carry with the runs where ``mask`` ((devices * width,) bool) holds taken from ``fresh``."""
+    return jax.tree.map(lambda a, b: jnp.where(mask.reshape(-1, *(1,) * (a.ndim - 1)), b, a), carry, fresh)
 
 
 class _Program:

@@ -15,6 +15,7 @@ finished groups are kept, the running group continues from its last checkpoint.
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import sys
 import time
@@ -103,6 +104,25 @@ class Args:
     track: Literal["tensorboard", "wandb"] | None = None
     """Log every chunk's scalars of every run to TensorBoard (under --out/tensorboard) or W&B
     (offline unless WANDB_MODE says otherwise), tagged by setting and seed."""
+    search: Literal["grid", "optuna"] = "grid"
+    """grid: every combination of --grid x --seeds; optuna: an Optuna study of --trials trials
+    over --space, --batch of them training at once as one compiled program
+    (``jaxddpg.optuna_search``); --grid then fixes the study's other fields, one value each."""
+    trials: int | None = None
+    """--search optuna: trials in the study (default 32); trial n trains on seed n."""
+    batch: int | None = None
+    """--search optuna: trials training at once (default 8); a finished or pruned one's place
+    goes to the next trial."""
+    space: tyro.conf.UseAppendAction[tuple[str, ...]] = ()
+    """--search optuna: a searched traced field, as its name (its declared range) or
+    name=LOW:HIGH[:log] (repeatable; default: every field with a declared range the runs read)."""
+    objective: Literal["solve", "greedy"] | None = None
+    """--search optuna: solve (default; the env step of solving, unsolved trials censored at
+    the budget) or greedy (the final greedy score)."""
+    sampler: Literal["tpe", "random"] | None = None
+    """--search optuna: Optuna's TPE (default) or random sampler."""
+    pruner: Literal["median", "none"] | None = None
+    """--search optuna: median (default; Optuna's MedianPruner at every chunk) or none."""
     coordinator: str | None = None
     """host:port of process 0, to run one sweep over several hosts (jax.distributed)."""
     num_processes: int = 1
@@ -120,6 +140,17 @@ def check_args(args: Args) -> None:
     check_seconds("--checkpoint-seconds", args.checkpoint_seconds)
     if args.process_id >= args.num_processes:
         raise ValueError(f"--process-id={args.process_id}: must be below --num-processes={args.num_processes}")
+    for flag, value in (("--trials", args.trials), ("--batch", args.batch)):
+        if value is not None:
+            check_count(flag, value)
+    study_flags = {"--trials": args.trials, "--batch": args.batch, "--space": args.space or None,
+                   "--objective": args.objective, "--sampler": args.sampler, "--pruner": args.pruner}
+    grid_flags = {"--seeds": args.seeds, "--stop-when-solved": args.stop_when_solved or None, "--track": args.track,
+                  "--coordinator": args.coordinator}
+    for flag, value in (study_flags if args.search == "grid" else grid_flags).items():
+        if value is not None:
+            raise ValueError(f"{flag} does not apply to --search {args.search}"
+                             + (" (each trial trains on its own seed, the trial's number)" if flag == "--seeds" else ""))
 
 
 def _spec(args: Args) -> dict:
@@ -148,6 +179,7 @@ def _run_group(g: Group, spec: dict, out: Path, args: Args, tracker=None) -> dic
     """Trains one group (or resumes it) and returns its per-run results (saved to groups/)."""
     seeds = spec["seeds"]
     done_file = out / "groups" / f"g{g.index}.npz"
+    done_file.parent.mkdir(exist_ok=True)
     if _from_process_0(int(done_file.exists())):
         if not done_file.exists():
             raise FileNotFoundError(f"{done_file}: process 0 has it but this process does not; resuming a sweep "
@@ -231,14 +263,46 @@ def _prepare_here(out: Path, spec: dict, force: bool):
     if force:
         for p in (out / "groups").glob("g*.npz") if (out / "groups").exists() else ():
             p.unlink()
-    (out / "groups").mkdir(exist_ok=True)
+        (out / "study.db").unlink(missing_ok=True)
     artifacts.atomic_write(out / SPEC, json.dumps(spec, indent=2))
     return False, held
 
 
+def _study(args: Args) -> list[dict]:
+    """``--search optuna``: the study ``args`` describes, run or resumed; its trials' rows."""
+    try:
+        from jaxddpg import optuna_search
+    except ImportError:
+        raise ImportError("--search optuna needs Optuna: pip install 'jaxddpg[search]'") from None
+    from jaxddpg import space
+
+    grid = _spec(args)
+    several = [k for k, values in grid["grid"].items() if len(values) > 1]
+    if several:
+        raise ValueError(f"--search optuna: --grid {several[0]} has several values; a study fixes the other fields "
+                         "(one --grid value each) and searches traced ones given with --space")
+    (group,) = _groups(grid)
+    study = optuna_search.Study(group.config, space.parse(args.space, group.config), args.trials or 32, args.batch or 8,
+                                args.objective or "solve", args.sampler or "tpe", args.pruner or "median")
+    out = Path(args.out or Path("runs") / f"search-optuna-{time.strftime('%Y%m%d-%H%M%S')}")
+    resumed, _held = _prepare(out, study.spec(), args.force)
+    print(f"jaxddpg.sweep --search optuna{' (resumed)' if resumed else ''}: {study.trials} trials, {study.batch} at a time, "
+          f"{study.config.total_steps:,} env steps each, over {', '.join(f'{k} {d.text()}' for k, d in study.space.items())} -> {out}")
+    s = optuna_search.search(study, out, args.progress)
+    rows = optuna_search.trial_rows(s)
+    done = sorted((r for r in rows if r["state"] == "complete"), key=lambda r: r["value"], reverse=study.objective == "greedy")
+    print(report.text_table(done[:5], ["trial", "value", *study.space, "solve_step", "max_avg100", "final_greedy_score"]))
+    print(f"best of {len(done)} complete trials ({sum(r['state'] == 'pruned' for r in rows)} pruned) above; wrote {out} "
+          f"(optuna-dashboard sqlite:///{out / optuna_search.STORAGE})")
+    return rows
+
+
 def sweep(args: Args) -> list[dict]:
-    """Runs (or resumes) the sweep ``args`` describes; returns the aggregate table."""
+    """Runs (or resumes) the sweep ``args`` describes; returns the aggregate table (with
+    --search optuna, the study's trials)."""
     check_args(args)
+    if args.search == "optuna":
+        return _study(args)
     spec = _spec(args)
     groups = _groups(spec)
     for g in groups:  # all of them before the first one allocates anything
@@ -307,6 +371,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     compile_cache.use(args.compile_cache)
+    if args.search == "optuna" and importlib.util.find_spec("optuna"):
+        import optuna  # the search prints a line per trial; Optuna's own INFO lines would repeat it
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
     if args.coordinator:
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
         unroll_threefry_on_cpu()

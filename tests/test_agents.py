@@ -272,6 +272,31 @@ def test_on_chunk_returning_true_stops_the_set_after_that_chunk():
     chex.assert_trees_all_equal(stopped.log, jax.tree.map(lambda x: x[:, :200], whole.log))
 
 
+def test_a_restart_gives_a_run_place_to_a_fresh_run_with_the_numbers_it_gets_alone():
+    """What a search does with a trial it pruned: after chunk 1, run 1 starts afresh on a new
+    key and learning rate, run 2 halts; run 0 goes on untouched, the new run gets exactly the
+    numbers it gets on its own, and the set ends once the new run has spent its budget."""
+    keys = np.asarray(jax.random.split(jax.random.PRNGKey(4), 3))
+    new_key, lr = np.asarray(jax.random.PRNGKey(9))[None], np.float32(3e-3)
+    hyper = jax.tree.map(lambda x: np.full((1,), x), TINY.hyper())._replace(lr_actor=np.array([lr]))
+    seen = []
+
+    def once(chunk):
+        seen.append((chunk.steps_done, chunk.carry.step.tolist()))
+        if chunk.steps_done == 100:
+            return runner.Restart(np.array([1]), new_key, hyper, halt=np.array([2]))
+
+    result = run(TINY, keys, progress=False, stop_when_solved=False, on_chunk=once)
+    assert seen == [(100, [100, 100, 100]), (200, [200, 100, 100]), (300, [300, 200, 100]), (400, [300, 300, 100])]
+    alone = run(TINY.replace(lr_actor=float(lr)), new_key, progress=False, stop_when_solved=False)
+    whole = run(TINY, keys[:1], progress=False, stop_when_solved=False)
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[1, 100:400], result.log), jax.tree.map(lambda x: x[0], alone.log))
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[0, :300], result.log), jax.tree.map(lambda x: x[0], whole.log))
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[1], result.carry.agent), jax.tree.map(lambda x: x[0], alone.carry.agent))
+    with pytest.raises(ValueError, match=r"Restart.runs=\[3\]: must be distinct runs in \[0, 3\)"):
+        run(TINY, keys, progress=False, on_chunk=lambda chunk: runner.Restart(np.array([3]), new_key, hyper))
+
+
 @pytest.mark.parametrize("seconds, saves", [(0.0, [100, 200, 300]), (1e9, [300])])
 def test_checkpoints_wait_checkpoint_seconds_between_saves_and_the_end_always_saves(seconds, saves, tmp_path, monkeypatch):
     """A save after every chunk, or with a long interval none until the run's end."""
