@@ -295,6 +295,25 @@ def plot_against(path: Path, field: str, rows: list[dict], table: list[dict]) ->
     _save(fig, path)
 
 
+def plot_lineage(path: Path, fields: dict[str, bool], rows: list[dict], members: int) -> None:
+    """A population's searched fields (name -> on a log scale) against the env step, one panel
+    per field and a line per member (lineage rows: member, step, donor, a value per field);
+    crosses mark the steps where a member took a donor's state."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(fields), 1, figsize=(7, 2.2 * len(fields)), sharex=True, squeeze=False)
+    for ax, name in zip(axes[:, 0], list(fields)):
+        for m in range(members):
+            mine = [r for r in rows if int(r["member"]) == m]
+            steps, values = [int(r["step"]) for r in mine], [float(r[name]) for r in mine]
+            ax.plot(steps, values, lw=1, color=f"C{m % 10}")
+            ax.scatter([s for s, r in zip(steps, mine) if r["donor"] != ""], [v for v, r in zip(values, mine) if r["donor"] != ""],
+                       marker="x", s=14, color=f"C{m % 10}")
+        ax.set_ylabel(name)
+        ax.set_yscale("log" if fields[name] else "linear")
+    axes[-1, 0].set_xlabel("env step")
+    _save(fig, path)
+
+
 def plot_run_averages(path: Path, curves: list[np.ndarray], labels: list[str], title: str, target: float | None = 0.5) -> None:
     """Each run's 100-episode average against the episode, one line per run."""
     plt = _pyplot()

@@ -133,14 +133,16 @@ def fingerprint(config: Config, keys, hyper) -> str:
 class _Progress:
     """Where a run set stands between chunks: its state on the devices (one Carry per slot,
     ``_Layout``), the host logs of the chunks run so far, their greedy evaluations ((score,
-    step), each (runs,)), the env steps done, and the (wall, compile) seconds of the calls
-    that ran it before this one, up to the checkpoint it resumed from."""
+    step), each (runs,)), the env steps done, the (wall, compile) seconds of the calls
+    that ran it before this one, up to the checkpoint it resumed from, and the traced values
+    per slot where an ``Exploit`` changed them (None: the placement's)."""
 
     carry: list
     logs: list
     evals: list
     steps_done: int
     earlier: tuple[float, float] = (0.0, 0.0)
+    hyper: list | None = None
 
 
 def _joined(logs: list) -> StepLog:
@@ -200,6 +202,19 @@ class Restart(NamedTuple):
     keys: np.ndarray
     hyper: object
     halt: np.ndarray = np.zeros(0, np.int64)
+
+
+class Exploit(NamedTuple):
+    """An ``on_chunk`` answer of population-based training: run ``dst[j]`` takes run
+    ``src[j]``'s agent state (networks, targets, optimiser and noise states) and, with
+    ``replay``, its replay buffer, as they were after the chunk; then every run's traced values
+    become ``hyper`` (a ``Config.hyper()`` record of (runs,) arrays). Its own env, key, step
+    and episode record stay. A checkpoint saved after the chunk holds the result."""
+
+    dst: np.ndarray
+    src: np.ndarray
+    hyper: object
+    replay: bool = False
 
 
 class _Layout(NamedTuple):
@@ -305,14 +320,18 @@ def _start_or_resume(p: _Placement, checkpoint: Path | None, resume: bool) -> _P
     steps = header["steps_done"]
     log, evals = _log_from_arrays(saved_logs) if steps else (None, [])
     earlier = (header.get("wall_seconds", 0.0), header.get("compile_seconds", 0.0))
-    return _Progress(p.layout.place(saved), [log] if steps else [], evals, steps, earlier)
+    names = jax.tree.structure(p.hyper[0])
+    hyper = (p.layout.place(jax.tree.unflatten(names, [saved_logs[f"hyper/{k}"] for k in p.hyper[0]._fields]))
+             if f"hyper/{p.hyper[0]._fields[0]}" in saved_logs else None)
+    return _Progress(p.layout.place(saved), [log] if steps else [], evals, steps, earlier, hyper)
 
 
 def _save(p: _Placement, progress: _Progress, checkpoint: Path, clock: "_Clock") -> None:
     host = p.layout.host(progress.carry)
     wall, compile_s = clock.totals(progress.earlier)
+    hyper = {} if progress.hyper is None else {f"hyper/{k}": v for k, v in p.layout.host(progress.hyper)._asdict().items()}
     if jax.process_index() == 0:
-        ckpt.save(checkpoint, host, _log_arrays(progress.logs, progress.evals),
+        ckpt.save(checkpoint, host, _log_arrays(progress.logs, progress.evals) | hyper,
                   {"fingerprint": p.fingerprint, "steps_done": progress.steps_done, "wall_seconds": wall,
                    "compile_seconds": compile_s})
 
@@ -357,9 +376,10 @@ def run(
     which on CPU is as fast and gives every run the same numbers whatever the device layout
     ("auto": 1 on CPU, None elsewhere).
     on_chunk: called with a ``ChunkReport`` after every chunk (tracking, probes); a true
-    return stops the set after that chunk, as a stopping rule of the caller's, and a
-    ``Restart`` starts new runs in the places of some (a run without a checkpoint only). The
-    set ends once no run has steps left.
+    return stops the set after that chunk, as a stopping rule of the caller's; a ``Restart``
+    starts new runs in the places of some (a run without a checkpoint only), and an
+    ``Exploit`` copies runs' agents into others and sets the traced values. A checkpoint saved
+    after the chunk holds what the callback changed. The set ends once no run has steps left.
     """
     check_count("checkpoint_every", checkpoint_every)
     check_seconds("checkpoint_seconds", checkpoint_seconds)
@@ -448,7 +468,7 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
     run_steps = layout.field(state.carry, "step")
     chunk = p.program.chunk(length, p.shapes)
     enough = False  # what on_chunk last said
-    places = _Places(p.keys, p.hyper, p.limits, layout.host(p.limits))  # what a Restart changes
+    places = _Places(p.keys, state.hyper or p.hyper, p.limits, layout.host(p.limits))  # what a Restart changes
     try:
         with _StopAfterChunk() as stop:
             while not enough:
@@ -478,9 +498,6 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                     steps_s=f"{stepped.sum() / (now - chunk_start):,.0f}",
                 )
                 seconds, chunk_start = now - chunk_start, now
-                if checkpoint is not None and unsaved >= saves.every and now - saved_at >= saves.seconds:
-                    _save(p, state, checkpoint, clock)
-                    saved_at, unsaved, saved_steps = time.perf_counter(), 0, state.steps_done
                 if on_chunk is not None:
                     small = layout.host([c.replace(replay=None) for c in carry])
                     answer = on_chunk(ChunkReport(state.steps_done, small, log, evaluation, stepped, seconds, layout.host(places.hyper)))
@@ -488,13 +505,18 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
                         if checkpoint is not None:
                             raise ValueError("a Restart needs a run without a checkpoint: its runs would no longer match it")
                         places, carry = places.restart(p, carry, answer, config.total_steps)
-                        state = dataclasses.replace(state, carry=carry)
                         run_steps = layout.field(carry, "step")
                         left = places.steps_left(run_steps, layout.field(carry, "solved_episode"))
                         bar.total = state.steps_done + int(left.max(initial=0))
                         bar.refresh()
+                    elif isinstance(answer, Exploit):
+                        places, carry = places.exploit(p, carry, answer)
                     else:
                         enough = bool(answer)
+                    state = dataclasses.replace(state, carry=carry, hyper=places.hyper)
+                if checkpoint is not None and unsaved >= saves.every and now - saved_at >= saves.seconds:
+                    _save(p, state, checkpoint, clock)
+                    saved_at, unsaved, saved_steps = time.perf_counter(), 0, state.steps_done
                 if stop.requested:
                     if checkpoint is not None and unsaved:
                         _save(p, state, checkpoint, clock)
@@ -551,6 +573,37 @@ class _Places(NamedTuple):
         carry = [overwrite(c, p.program.init(k), m) if layout.split(fresh)[i].any() else c
                  for i, (c, k, m) in enumerate(zip(carry, placed_keys, placed_fresh))]
         return _Places(placed_keys, layout.place(hyper), layout.place((end, stop)), (end, stop)), carry
+
+
+    def exploit(self, p: "_Placement", carry: list, e: Exploit) -> tuple["_Places", list]:
+        """The places with ``e``'s traced values, and the slots' states after its copies."""
+        layout = p.layout
+        dst, src = np.asarray(e.dst, np.int64), np.asarray(e.src, np.int64)
+        if dst.shape != src.shape or (dst.size and (min(dst.min(), src.min()) < 0 or max(dst.max(), src.max()) >= layout.runs
+                                                     or len(set(dst.tolist())) < dst.size)):
+            raise ValueError(f"Exploit dst={dst.tolist()}, src={src.tolist()}: must pair distinct runs with runs in [0, {layout.runs})")
+        source = np.arange(layout.runs)
+        source[dst] = src
+        at = np.stack(layout.split(np.arange(layout.runs)))  # (slots, devices * width): the run in each place
+        slot_of = {int(r): divmod(i, at.shape[1]) for i, r in reversed(list(enumerate(at.ravel())))}  # its first place
+        where = np.asarray([[slot_of[int(r)] for r in row] for row in np.stack(layout.split(source))])  # (slots, places, 2)
+        part = (lambda c: (c.agent, c.replay)) if e.replay else (lambda c: c.agent)
+        taken = _gather(layout.sharding)([part(c) for c in carry], where[..., 0], where[..., 1])
+        carry = [c.replace(agent=t[0], replay=t[1]) if e.replay else c.replace(agent=t) for c, t in zip(carry, taken)]
+        hyper = jax.tree.map(lambda x: np.asarray(x, np.float32), e.hyper)
+        return self._replace(hyper=layout.place(hyper)), carry
+
+
+@functools.cache
+def _gather(sharding):
+    """``(parts, slot, place) -> parts``: each slot's part at every place taken from part
+    ``slot[i, j]``'s place ``place[i, j]`` (slot, place: (slots, devices * width) ints), laid
+    out on ``sharding`` again: one program across the devices, which moves what crosses them."""
+    def gather(parts, slot, place):
+        stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *parts)
+        return [jax.tree.map(lambda x: x[slot[i], place[i]], stacked) for i in range(len(parts))]
+
+    return jax.jit(gather, out_shardings=sharding)
 
 
 @functools.partial(jax.jit, donate_argnums=0)

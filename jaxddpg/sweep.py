@@ -104,10 +104,12 @@ class Args:
     track: Literal["tensorboard", "wandb"] | None = None
     """Log every chunk's scalars of every run to TensorBoard (under --out/tensorboard) or W&B
     (offline unless WANDB_MODE says otherwise), tagged by setting and seed."""
-    search: Literal["grid", "optuna"] = "grid"
+    search: Literal["grid", "optuna", "pbt"] = "grid"
     """grid: every combination of --grid x --seeds; optuna: an Optuna study of --trials trials
     over --space, --batch of them training at once as one compiled program
-    (``jaxddpg.optuna_search``); --grid then fixes the study's other fields, one value each."""
+    (``jaxddpg.optuna_search``); pbt: population-based training of --population members over
+    --space in the compiled loop (``jaxddpg.pbt``). With optuna and pbt, --grid fixes the
+    other fields, one value each."""
     trials: int | None = None
     """--search optuna: trials in the study (default 32); trial n trains on seed n."""
     batch: int | None = None
@@ -123,6 +125,17 @@ class Args:
     """--search optuna: Optuna's TPE (default) or random sampler."""
     pruner: Literal["median", "none"] | None = None
     """--search optuna: median (default; Optuna's MedianPruner at every chunk) or none."""
+    population: int | None = None
+    """--search pbt: members (default 8); member m trains on seed m."""
+    pbt_every: int | None = None
+    """--search pbt: env steps between PBT steps, a multiple of chunk_steps (default 10000)."""
+    pbt_fitness: Literal["avg100", "greedy"] | None = None
+    """--search pbt: what ranks the members: their 100-episode average (default) or greedy score."""
+    pbt_replay: Literal["own", "donor"] | None = None
+    """--search pbt: a member that takes a donor's agent keeps its own replay (default) or copies the donor's."""
+    pbt_init: Literal["prior", "config"] | None = None
+    """--search pbt: members start from values drawn from the --space ranges (default) or
+    from the config's values (member 0 as they are, the others explored once)."""
     coordinator: str | None = None
     """host:port of process 0, to run one sweep over several hosts (jax.distributed)."""
     num_processes: int = 1
@@ -143,14 +156,21 @@ def check_args(args: Args) -> None:
     for flag, value in (("--trials", args.trials), ("--batch", args.batch)):
         if value is not None:
             check_count(flag, value)
-    study_flags = {"--trials": args.trials, "--batch": args.batch, "--space": args.space or None,
-                   "--objective": args.objective, "--sampler": args.sampler, "--pruner": args.pruner}
-    grid_flags = {"--seeds": args.seeds, "--stop-when-solved": args.stop_when_solved or None, "--track": args.track,
-                  "--coordinator": args.coordinator}
-    for flag, value in (study_flags if args.search == "grid" else grid_flags).items():
+    for flag, value in (("--population", args.population), ("--pbt-every", args.pbt_every)):
+        if value is not None:
+            check_count(flag, value, 2 if flag == "--population" else 1)
+    flags = {"optuna": {"--trials": args.trials, "--batch": args.batch, "--objective": args.objective,
+                        "--sampler": args.sampler, "--pruner": args.pruner},
+             "pbt": {"--population": args.population, "--pbt-every": args.pbt_every, "--pbt-fitness": args.pbt_fitness,
+                     "--pbt-replay": args.pbt_replay, "--pbt-init": args.pbt_init},
+             "grid": {"--seeds": args.seeds, "--stop-when-solved": args.stop_when_solved or None, "--track": args.track,
+                      "--coordinator": args.coordinator},
+             "search": {"--space": args.space or None}}
+    wrong = [name for name in flags if name != args.search and not (name == "search" and args.search != "grid")]
+    for flag, value in ((f, v) for name in wrong for f, v in flags[name].items()):
         if value is not None:
             raise ValueError(f"{flag} does not apply to --search {args.search}"
-                             + (" (each trial trains on its own seed, the trial's number)" if flag == "--seeds" else ""))
+                             + (" (each trial or member trains on its own seed, its number)" if flag == "--seeds" else ""))
 
 
 def _spec(args: Args) -> dict:
@@ -263,9 +283,40 @@ def _prepare_here(out: Path, spec: dict, force: bool):
     if force:
         for p in (out / "groups").glob("g*.npz") if (out / "groups").exists() else ():
             p.unlink()
-        (out / "study.db").unlink(missing_ok=True)
+        for name in ("study.db", "pbt.ckpt.npz", "pbt.ckpt.prev.npz", "lineage.csv"):  # a search's state
+            (out / name).unlink(missing_ok=True)
     artifacts.atomic_write(out / SPEC, json.dumps(spec, indent=2))
     return False, held
+
+
+def _search_config(args: Args) -> Config:
+    """The one config an Optuna study or a PBT population trains: the defaults, the preset's
+    and --total-steps, and --grid's single values."""
+    grid = _spec(args)
+    several = [k for k, values in grid["grid"].items() if len(values) > 1]
+    if several:
+        raise ValueError(f"--search {args.search}: --grid {several[0]} has several values; a search fixes the other fields "
+                         "(one --grid value each) and searches traced ones given with --space")
+    (group,) = _groups(grid)
+    return group.config
+
+
+def _population(args: Args) -> list[dict]:
+    """``--search pbt``: the population ``args`` describes, trained or resumed; its members' rows."""
+    from jaxddpg import pbt, space
+
+    config = _search_config(args)
+    pop = pbt.Population(config, space.parse(args.space, config), args.population or 8, args.pbt_every or 10_000,
+                         args.pbt_fitness or "avg100", args.pbt_replay or "own", init=args.pbt_init or "prior")
+    out = Path(args.out or Path("runs") / f"search-pbt-{time.strftime('%Y%m%d-%H%M%S')}")
+    resumed, _held = _prepare(out, pop.spec(), args.force)
+    print(f"jaxddpg.sweep --search pbt{' (resumed)' if resumed else ''}: {pop.size} members, a PBT step every "
+          f"{pop.every:,} env steps, {config.total_steps:,} env steps each, over "
+          f"{', '.join(f'{k} {d.text()}' for k, d in pop.space.items())} -> {out}")
+    rows = pbt.train(pop, out, args.progress, args.checkpoint_seconds).members
+    print(report.text_table(rows, ["member", *pop.space, "final_avg100", "max_avg100", "solved_episode", "final_greedy_score"]))
+    print(f"wrote {out} (lineage.csv, lineage.png, fitness.png, summary.csv)")
+    return rows
 
 
 def _study(args: Args) -> list[dict]:
@@ -276,13 +327,8 @@ def _study(args: Args) -> list[dict]:
         raise ImportError("--search optuna needs Optuna: pip install 'jaxddpg[search]'") from None
     from jaxddpg import space
 
-    grid = _spec(args)
-    several = [k for k, values in grid["grid"].items() if len(values) > 1]
-    if several:
-        raise ValueError(f"--search optuna: --grid {several[0]} has several values; a study fixes the other fields "
-                         "(one --grid value each) and searches traced ones given with --space")
-    (group,) = _groups(grid)
-    study = optuna_search.Study(group.config, space.parse(args.space, group.config), args.trials or 32, args.batch or 8,
+    config = _search_config(args)
+    study = optuna_search.Study(config, space.parse(args.space, config), args.trials or 32, args.batch or 8,
                                 args.objective or "solve", args.sampler or "tpe", args.pruner or "median")
     out = Path(args.out or Path("runs") / f"search-optuna-{time.strftime('%Y%m%d-%H%M%S')}")
     resumed, _held = _prepare(out, study.spec(), args.force)
@@ -301,8 +347,8 @@ def sweep(args: Args) -> list[dict]:
     """Runs (or resumes) the sweep ``args`` describes; returns the aggregate table (with
     --search optuna, the study's trials)."""
     check_args(args)
-    if args.search == "optuna":
-        return _study(args)
+    if args.search != "grid":
+        return _study(args) if args.search == "optuna" else _population(args)
     spec = _spec(args)
     groups = _groups(spec)
     for g in groups:  # all of them before the first one allocates anything

@@ -23,7 +23,7 @@ def keys() -> jax.Array:
 
 def ctrl_c_at(steps: int):
     """An ``on_chunk`` callback that raises KeyboardInterrupt after the chunk that reaches
-    ``steps`` env steps, as a Ctrl-C there would."""
+    ``steps`` env steps, as a second Ctrl-C there would: before that chunk's save."""
 
     def callback(chunk):
         if chunk.steps_done == steps:

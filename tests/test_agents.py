@@ -297,6 +297,27 @@ def test_a_restart_gives_a_run_place_to_a_fresh_run_with_the_numbers_it_gets_alo
         run(TINY, keys, progress=False, on_chunk=lambda chunk: runner.Restart(np.array([3]), new_key, hyper))
 
 
+def test_an_exploit_copies_agents_across_slots_and_devices_and_the_checkpoint_holds_it(tmp_path):
+    """Population-based training's step after the last chunk: runs 1 and 2 (other slots, other
+    devices) swap agents and replay buffers, each keeping its env; the checkpoint saved after
+    the callback holds the swapped state and the new traced values."""
+    keys = jax.random.split(jax.random.PRNGKey(4), 3)
+    whole = run(TINY, keys, progress=False, stop_when_solved=False)
+    hyper = jax.tree.map(lambda x: np.full((3,), x), TINY.hyper())._replace(tau=np.float32([0.02, 0.03, 0.04]))
+    swap = lambda chunk: runner.Exploit(np.array([2, 1]), np.array([1, 2]), hyper, replay=True) if chunk.steps_done == 300 else None
+    path = tmp_path / "pbt.npz"
+    swapped = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, on_chunk=swap)
+    before, after = jax.tree.map(np.asarray, whole.carry), jax.tree.map(np.asarray, swapped.carry)
+    for part in ("agent", "replay"):
+        for dst, src in ((2, 1), (1, 2), (0, 0)):
+            chex.assert_trees_all_equal(jax.tree.map(lambda x: x[dst], getattr(after, part)), jax.tree.map(lambda x: x[src], getattr(before, part)))
+    chex.assert_trees_all_equal(after.env_state, before.env_state)
+    with np.load(path) as z:
+        np.testing.assert_array_equal(z["log/hyper/tau"], np.float32([0.02, 0.03, 0.04]))
+    with pytest.raises(ValueError, match=r"Exploit dst=\[1, 1\], src=\[0, 2\]: must pair distinct runs"):
+        run(TINY, keys, progress=False, on_chunk=lambda chunk: runner.Exploit(np.array([1, 1]), np.array([0, 2]), hyper))
+
+
 @pytest.mark.parametrize("seconds, saves", [(0.0, [100, 200, 300]), (1e9, [300])])
 def test_checkpoints_wait_checkpoint_seconds_between_saves_and_the_end_always_saves(seconds, saves, tmp_path, monkeypatch):
     """A save after every chunk, or with a long interval none until the run's end."""
@@ -370,8 +391,8 @@ def test_a_resume_falls_back_to_the_previous_checkpoint_and_counts_the_earlier_t
     keys = jax.random.split(jax.random.PRNGKey(4), 2)
     whole = run(TINY, keys, progress=False, stop_when_solved=False)
     path = tmp_path / "ckpt.npz"
-    with pytest.raises(KeyboardInterrupt):  # saved after chunks 1 and 2
-        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, checkpoint_seconds=0.0, on_chunk=ctrl_c_at(200))
+    with pytest.raises(KeyboardInterrupt):  # saved after chunks 1 and 2, and stopped in chunk 3's callback, before its save
+        run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, checkpoint_seconds=0.0, on_chunk=ctrl_c_at(300))
     path.unlink()  # as if killed after the first rename: only the save of chunk 1 is left
     resumed = run(TINY, keys, progress=False, stop_when_solved=False, checkpoint=path, resume=True)
     assert resumed.resumed_from == 100 and f"resuming from the one before it, {runner.ckpt.previous(path)}" in capsys.readouterr().err

@@ -52,12 +52,13 @@ def _each_run_alone_gets_the_sets_numbers(c, together):
 
 
 def _resumes_to_the_sets_numbers(c, whole, path):
-    """Run again, stopped by Ctrl-C after 2 of 3 chunks and resumed from the checkpoint: it
+    """Run again, stopped by Ctrl-C in the callback of the last of 3 chunks (saved after 2) and
+    resumed from the checkpoint: it
     holds the 3 runs, and resuming lays them out again and ends with every number of the
     uninterrupted set (so the rerun of the same seeds gave the same numbers too), from the
     one chunk program."""
     with pytest.raises(KeyboardInterrupt):
-        run(c, keys(), progress=False, stop_when_solved=False, checkpoint=path, on_chunk=ctrl_c_at(200))
+        run(c, keys(), progress=False, stop_when_solved=False, checkpoint=path, on_chunk=ctrl_c_at(300))
     resumed = run(c, keys(), progress=False, stop_when_solved=False, checkpoint=path, resume=True)
     assert resumed.resumed_from == 200 and resumed.carry.step.shape == (RUNS,)
     chex.assert_trees_all_equal(resumed.log, whole.log)

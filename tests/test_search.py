@@ -8,7 +8,7 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from jaxddpg import optuna_search, space, sweep
+from jaxddpg import optuna_search, pbt, space, sweep
 from jaxddpg.loop import task_of
 from jaxddpg.runner import _Program, run
 from shared import GRID, TINY, refused
@@ -132,3 +132,73 @@ def test_the_cli_runs_a_study_and_resumes_only_the_same_one(tmp_path, capsys):
     assert sweep.main(argv) == rows  # done: resumed, nothing to run
     assert refused(sweep.main, [*argv[:-len(STUDY_GRID)], *STUDY_GRID, "--sampler", "random"], capsys)
     assert "holds a different sweep" in capsys.readouterr().err
+
+
+POPULATION = TINY.replace(num_envs=8, total_steps=500)
+"""TINY with 8 envs per member: a window of 100 episodes within a few hundred env steps."""
+
+
+def _population(**changes):
+    return pbt.Population(POPULATION, space.parse(["lr_actor", "tau"], POPULATION), **{"size": 4, "every": 100} | changes)
+
+
+def test_pbt_copies_the_best_into_the_worst_explores_and_resumes_to_the_same_numbers(tmp_path, monkeypatch):
+    """At each PBT step the ready members are ranked by their 100-episode average: the worst
+    takes a top member's agent (``runner.Exploit``, checked in test_agents.py), and its values
+    become the donor's scaled by 0.8 or 1.2 within range (no redraws here). Killed after the
+    lineage of a step was written but before its checkpoint, the population resumes to the
+    uninterrupted numbers and lineage."""
+    pop = _population(resample=0.0)
+    whole = pbt.train(pop, tmp_path / "whole", progress=False, checkpoint_seconds=0.0)
+    assert sorted({r["step"] for r in whole.lineage}) == [100, 200, 300, 400]  # none after the last chunk
+    changed = [r for r in whole.lineage if r["donor"] != ""]
+    assert changed, "no member was ready: the test's population checks nothing"
+    for r in changed:
+        rows = {x["member"]: x for x in whole.lineage if x["step"] == r["step"]}
+        ready = {m: x["fitness"] for m, x in rows.items() if x["ready"]}
+        assert ready[r["donor"]] == max(ready.values()) and ready[r["member"]] == min(ready.values())
+        for k, d in pop.space.items():  # the donor is not changed in the step it gives
+            assert any(r[k] == d.clip(rows[r["donor"]][k] * f) for f in (0.8, 1.2)), (r, k)
+    assert whole.members[0]["env_steps"] == 500 and len(whole.members) == 4
+
+    cut = tmp_path / "cut"
+    real = pbt._Steps.__call__
+
+    def killed(self, chunk):
+        answer = real(self, chunk)
+        if chunk.steps_done == 300:
+            raise KeyboardInterrupt  # lineage.csv has step 300; the checkpoint holds 200
+        return answer
+
+    monkeypatch.setattr(pbt._Steps, "__call__", killed)
+    with pytest.raises(KeyboardInterrupt):
+        pbt.train(pop, cut, progress=False, checkpoint_seconds=0.0)
+    monkeypatch.setattr(pbt._Steps, "__call__", real)
+    resumed = pbt.train(pop, cut, progress=False, checkpoint_seconds=0.0)
+    assert resumed.result.resumed_from == 200
+    assert resumed.lineage == whole.lineage
+    for a, b in zip(resumed.members, whole.members):
+        assert {k: v for k, v in a.items() if "seconds" not in k and k != "env_steps_per_second"} == \
+               {k: v for k, v in b.items() if "seconds" not in k and k != "env_steps_per_second"}
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"size": 1}, "--population 1: needs at least 2 members"),
+    ({"every": 150}, "--pbt-every 150: must be a positive multiple of chunk_steps=100"),
+    ({"fitness": "greedy"}, "--pbt-fitness greedy needs eval_episodes > 0"),
+    ({"replay": "mine"}, "--pbt-replay mine: expected one of"),
+])
+def test_bad_populations_are_refused_with_the_reason(changes, message):
+    with pytest.raises(ValueError, match=message):
+        _population(**changes)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--search", "pbt", "--trials", "4"], "--trials does not apply to --search pbt"),
+    (["--search", "optuna", "--population", "4"], "--population does not apply to --search optuna"),
+    (["--space", "tau"], "--space does not apply to --search grid"),
+    (["--search", "pbt", "--population", "1"], "--population=1: must be an integer >= 2"),
+])
+def test_the_cli_refuses_flags_of_another_search(argv, message, tmp_path, capsys):
+    assert refused(sweep.main, argv + ["--out", str(tmp_path / "s"), "--total-steps", "300", "--no-progress"], capsys)
+    assert message in capsys.readouterr().err
