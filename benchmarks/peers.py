@@ -25,8 +25,13 @@ the pip package, so none is installable. Writes benchmarks/results/peers.json: t
 this run trained (``--peers``), and those of the file's earlier run with the same seeds that
 it did not (each keeps its budget and the machine and date it ran on).
 
-    python -m benchmarks.peers [--seeds 4] [--peers ppo sac jaxddpg-fast jaxddpg]
-                               [--steps ppo=2250000 sac=75000 jaxddpg-fast=90000 jaxddpg=85000]
+``jaxddpg-pbt`` is a population of the fast preset (``PBT``; ``jaxddpg.pbt``) trained as one
+run set: its greedy score at an evaluation is its best member's, and the table's held column
+is the seconds to the first ``HELD`` streak of any one member (of Brax's learners, of their
+own evaluations).
+
+    python -m benchmarks.peers [--seeds 4] [--peers ppo sac jaxddpg-fast jaxddpg jaxddpg-pbt]
+                               [--steps ppo=2250000 sac=75000 jaxddpg-fast=90000 jaxddpg=85000 jaxddpg-pbt=60000]
 """
 from __future__ import annotations
 
@@ -54,7 +59,12 @@ from jaxddpg.config import FAST, Config  # noqa: E402
 from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
-BUDGETS = {"ppo": 2_250_000, "sac": 75_000, "jaxddpg-fast": 90_000, "jaxddpg": 85_000}  # ~100-120 s each on 2 cores
+BUDGETS = {"ppo": 2_250_000, "sac": 75_000, "jaxddpg-fast": 90_000, "jaxddpg": 85_000,  # ~100-120 s each on 2 cores
+           "jaxddpg-pbt": 60_000}
+PBT = dict(size=4, every=5_000)
+"""jaxddpg-pbt: a population of the fast preset over its learning rates and tau (``jaxddpg.pbt``)."""
+HELD = (2.5, 3)
+"""The held mark: a greedy score >= 2.5 at three evaluations in a row."""
 EVALS = 12
 EPISODES = 100
 PPO = dict(episode_length=1000, num_envs=128, batch_size=256, num_minibatches=8, unroll_length=20, num_updates_per_batch=4,
@@ -156,6 +166,39 @@ def jaxddpg_peer(preset: str, seed: int, budget: int) -> dict:
     return {"seed": seed, "wall_seconds": round(time.perf_counter() - start, 2), "timeline": timeline, "summary": summary}
 
 
+def jaxddpg_pbt_peer(seed: int, budget: int) -> dict:
+    """A population of ``PBT['size']`` members (seeds ``size * seed`` on), each ``budget`` env
+    steps; its timeline is the best member's greedy score after each chunk, and ``held`` the
+    seconds at which some member had scored >= ``HELD[0]`` for ``HELD[1]`` evaluations in a row."""
+    from jaxddpg import pbt, space
+
+    c = Config(**FAST).replace(total_steps=budget, eval_episodes=EPISODES)
+    pop = pbt.Population(c, space.parse(["lr_actor", "lr_critic", "tau"], c), **PBT, seed=seed, first_seed=PBT["size"] * seed)
+    start = time.perf_counter()
+    r = pbt.train(pop, progress=False).result
+    scores = r.greedy_score  # (members, evaluations)
+    timeline = [{"env_steps": int(s), "seconds": round(float(r.seconds_at(int(s))), 2), "greedy_score": float(np.nanmax(g))}
+                for g, s in zip(scores.T, r.greedy_step[0])]
+    return {"seed": seed, "wall_seconds": round(time.perf_counter() - start, 2), "timeline": timeline,
+            "held_scores": scores.tolist()}
+
+
+def held(run: dict) -> float | None:
+    """Seconds to the end of the first ``HELD[1]`` evaluations in a row at >= ``HELD[0]`` (of
+    any member, for a population), or None."""
+    rows = run.get("held_scores") or [[t.get("greedy_score", -1) for t in run["timeline"] if "greedy_score" in t]]
+    times = [t["seconds"] for t in run["timeline"] if "greedy_score" in t]
+    ends = []
+    for scores in rows:
+        streak = 0
+        for i, s in enumerate(scores):
+            streak = streak + 1 if s is not None and s >= HELD[0] else 0
+            if streak == HELD[1]:
+                ends.append(times[i])
+                break
+    return min(ends) if ends else None
+
+
 def first(timeline, mark: float):
     hit = [t for t in timeline if t.get("greedy_score", -1) >= mark]
     return hit[0] if hit else None
@@ -177,7 +220,9 @@ def main() -> None:
     for peer in args.peers:
         runs = []
         for seed in range(args.seeds):
-            if peer.startswith("jaxddpg"):
+            if peer == "jaxddpg-pbt":
+                runs.append(jaxddpg_pbt_peer(seed, budgets[peer]))
+            elif peer.startswith("jaxddpg"):
                 runs.append(jaxddpg_peer("fast" if peer.endswith("fast") else "default", seed, budgets[peer]))
             else:
                 runs.append(brax_peer(peer, seed, budgets[peer]))
@@ -188,6 +233,7 @@ def main() -> None:
         rows.append([peer, f"{sum(first(r['timeline'], 0.5) is not None for r in runs)}/{len(runs)}",
                      fmt([(first(r["timeline"], 0.5) or {}).get("seconds") for r in runs]),
                      fmt([(first(r["timeline"], 2.0) or {}).get("seconds") for r in runs]),
+                     fmt([held(r) for r in runs]),
                      ", ".join(f"{b:.2f}" for b in best),
                      fmt([r.get("summary", {}).get("solved_episode") for r in runs]),
                      fmt([r.get("summary", {}).get("seconds_to_solve") for r in runs])])
@@ -201,7 +247,8 @@ def main() -> None:
                 measured[peer] = previous.get("measured", {}).get(peer, previous["machine"])
     write("peers", {"budgets": budgets, "seeds": args.seeds, "episodes_per_evaluation": EPISODES, "ppo": PPO, "sac": SAC,
                     "results": results, "measured": measured})
-    print(table(["learner", "greedy 100-episode avg >= 0.5", "s to greedy 0.5", "s to greedy 2.0", "best greedy avg",
+    print(table(["learner", "greedy 100-episode avg >= 0.5", "s to greedy 0.5", "s to greedy 2.0",
+                 f"s to greedy {HELD[0]} held {HELD[1]} evaluations", "best greedy avg",
                  "episodes to solve (training)", "s to solve (training)"], rows))
 
 

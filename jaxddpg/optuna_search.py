@@ -50,8 +50,11 @@ PRUNERS = ("median", "none")
 class Study:
     """A search: ``trials`` trials of ``config`` over ``space``, ``batch`` at a time.
 
-    sampler: tpe or random (seeded with ``sampler_seed``); pruner: median (Optuna's
-    MedianPruner after 5 finished trials and a quarter of the budget) or none."""
+    sampler: tpe (random for the first batch, then Optuna's TPE) or random, seeded with
+    ``sampler_seed``; pruner: median (Optuna's
+    MedianPruner after 5 finished trials and a quarter of the budget) or none; compute: the
+    env steps all trials may spend together (None: no cap), after which the running trials
+    stop, told as pruned with ``stopped="compute"``, and no new one starts."""
 
     config: Config
     space: dict[str, Dimension]
@@ -61,6 +64,7 @@ class Study:
     sampler: str = "tpe"
     pruner: str = "median"
     sampler_seed: int = 0
+    compute: int | None = None
 
     def __post_init__(self):
         for name, value, allowed in (("objective", self.objective, OBJECTIVES), ("sampler", self.sampler, SAMPLERS),
@@ -78,7 +82,7 @@ class Study:
         """What a resumed search must match."""
         return {"search": "optuna", "base": artifacts.config_dict(self.config),
                 "space": {k: dataclasses.asdict(v) for k, v in self.space.items()},
-                **{k: getattr(self, k) for k in ("trials", "batch", "objective", "sampler", "pruner", "sampler_seed")}}
+                **{k: getattr(self, k) for k in ("trials", "batch", "objective", "sampler", "pruner", "sampler_seed", "compute")}}
 
     def distributions(self) -> dict:
         return {k: optuna.distributions.IntDistribution(int(d.low), int(d.high), log=d.log) if d.integer
@@ -89,7 +93,7 @@ def open_study(study: Study, out: Path) -> optuna.Study:
     """The study in ``out``/study.db, created or loaded; trials left running by a killed search
     are failed and queued again with their settings and keys."""
     budget = study.config.total_steps
-    sampler = (optuna.samplers.TPESampler(seed=study.sampler_seed) if study.sampler == "tpe"
+    sampler = (optuna.samplers.TPESampler(n_startup_trials=study.batch, seed=study.sampler_seed) if study.sampler == "tpe"
                else optuna.samplers.RandomSampler(seed=study.sampler_seed))
     pruner = (optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=budget // 4) if study.pruner == "median"
               else optuna.pruners.NopPruner())
@@ -101,8 +105,19 @@ def open_study(study: Study, out: Path) -> optuna.Study:
     return s
 
 
+def _told(s: optuna.Study) -> list:
+    """The trials a search trained and told (complete, pruned, or failed with no episode
+    ended; not those a killed search left running)."""
+    return [t for t in s.get_trials(deepcopy=False) if t.state.is_finished() and "env_steps" in t.user_attrs]
+
+
 def finished(s: optuna.Study) -> int:
-    return len(s.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED)))
+    return len(_told(s))
+
+
+def spent(s: optuna.Study) -> int:
+    """Env steps the study's trials trained for."""
+    return sum(int(t.user_attrs["env_steps"]) for t in _told(s))
 
 
 @dataclass
@@ -122,7 +137,7 @@ class _Batch:
     """The ``on_chunk`` of a search's run set: reports, prunes, tells and refills."""
 
     def __init__(self, study: Study, s: optuna.Study, start: float):
-        self.study, self.s, self.start = study, s, start
+        self.study, self.s, self.start, self.running = study, s, start, 0  # running: the running trials' env steps
         self.task, self.budget = task_of(study.config), study.config.total_steps
         self.dists, self.places = study.distributions(), []
 
@@ -140,8 +155,10 @@ class _Batch:
         return np.stack([k for _, k, _ in asked]), self._hyper([v for _, _, v in asked])
 
     def left(self) -> int:
-        running = sum(t is not None for t in self.places)
-        return self.study.trials - finished(self.s) - running
+        """Trials still to start: none once the compute cap is spent."""
+        if self.study.compute is not None and spent(self.s) + self.running >= self.study.compute:
+            return 0
+        return self.study.trials - finished(self.s) - sum(t is not None for t in self.places)
 
     def _hyper(self, values: list[dict]):
         base = self.study.config.hyper()
@@ -151,6 +168,8 @@ class _Batch:
     def __call__(self, chunk: ChunkReport):
         now = time.perf_counter()
         done = []
+        self.running = sum(int(chunk.carry.step[i]) for i, t in enumerate(self.places) if t is not None)
+        capped = self.study.compute is not None and spent(self.s) + self.running >= self.study.compute
         for i, trial in enumerate(self.places):
             if trial is None:
                 continue
@@ -162,9 +181,13 @@ class _Batch:
             value = self._value(trial)
             if (self.study.objective == "solve" and solved) or steps >= self.budget:
                 done.append((i, TrialState.COMPLETE if value is not None else TrialState.FAIL, value))
-            elif value is not None:
-                trial.handle.report(value, steps)
-                if trial.handle.should_prune():
+            else:
+                if value is not None:
+                    trial.handle.report(value, steps)
+                if capped:
+                    trial.handle.set_user_attr("stopped", "compute")
+                    done.append((i, TrialState.PRUNED if value is not None else TrialState.FAIL, value))
+                elif value is not None and trial.handle.should_prune():
                     done.append((i, TrialState.PRUNED, value))
         if not done:
             return None
@@ -172,6 +195,7 @@ class _Batch:
         for i, state, value in done:
             self._finish(self.places[i], state, value, now)
             self.places[i] = None
+            self.running -= int(chunk.carry.step[i])
             if self.left() > 0:
                 self.places[i], key, vs = self.ask()
                 runs.append(i), keys.append(key), values.append(vs)
@@ -208,8 +232,9 @@ class _Batch:
         for k, v in keep.items():
             trial.handle.set_user_attr(k, v)
         trial.handle.set_user_attr("finished_at_seconds", round(now - self.start, 2))
+        trial.handle.set_user_attr("greedy_scores", [round(g, 4) if np.isfinite(g) else None for g in trial.greedy])
         self.s.tell(trial.handle, value if state == TrialState.COMPLETE else None, state=state)
-        shown = "" if value is None else f" value {value:.4g}"
+        shown = "" if value is None else f" value {value:.6g}"
         print(f"trial {trial.handle.number} {state.name.lower()}{shown} after {keep['env_steps']:,} env steps "
               f"({', '.join(f'{k}={v:.3g}' for k, v in trial.handle.params.items())})", flush=True)
 
@@ -221,22 +246,20 @@ def search(study: Study, out: Path, progress: bool = True) -> optuna.Study:
     Path(out).mkdir(parents=True, exist_ok=True)
     s = open_study(study, Path(out))
     start = time.perf_counter()
-    while finished(s) < study.trials:
+    while finished(s) < study.trials and (study.compute is None or spent(s) < study.compute):
         batch = _Batch(study, s, start)
         keys, hyper = batch.first()
         print(f"optuna: {finished(s)} of {study.trials} trials done; {len(keys)} start as one batch", flush=True)
         run(study.config, keys, hyper, stop_when_solved=study.objective == "solve", progress=progress, on_chunk=batch)
-        for trial in batch.places:  # a set that ended with trials still running: none is left untold
-            if trial is not None:
-                s.tell(trial.handle, state=TrialState.FAIL)
     write_outputs(s, out, study)
     return s
 
 
 def trial_rows(s: optuna.Study) -> list[dict]:
-    """One row per trial: number, state, value, seed, the searched values and what the trial logged."""
+    """One row per trial: number, state, value, seed, the searched values and what the trial
+    logged (its greedy scores, a list, stay in the study)."""
     return [{"trial": t.number, "state": t.state.name.lower(), "value": t.value, **t.params,
-             **{k: v for k, v in t.user_attrs.items()}} for t in s.get_trials(deepcopy=False)]
+             **{k: v for k, v in t.user_attrs.items() if k != "greedy_scores"}} for t in s.get_trials(deepcopy=False)]
 
 
 def write_outputs(s: optuna.Study, out: Path, study: Study) -> None:

@@ -1,8 +1,8 @@
 """``python -m jaxddpg.sweep --search pbt``: population-based training (Jaderberg et al. 2017)
 in the compiled loop.
 
-The population is one run set (``runner.run``): member ``m`` trains from ``PRNGKey(m)`` with
-its own traced values. Every ``every`` env steps (at a chunk's end) the members that are
+The population is one run set (``runner.run``): member ``m`` trains from ``PRNGKey(first_seed
++ m)`` with its own traced values. Every ``every`` env steps (at a chunk's end) the members that are
 ready, those with a full window of episodes since they last changed, are ranked by fitness
 (their 100-episode average, or their greedy score). Each of the bottom ``fraction`` copies the
 whole agent state of a member drawn uniformly from the top ``fraction`` (networks, targets,
@@ -44,7 +44,8 @@ class Population:
     """size members of ``config`` over ``space``, a PBT step every ``every`` env steps.
 
     init: prior (each member's values drawn from the ranges) or config (member 0 keeps the
-    config's values, the others start from them explored once)."""
+    config's values, the others start from them explored once); seed: the PBT draws';
+    member m trains on seed ``first_seed + m``."""
 
     config: Config
     space: dict[str, Dimension]
@@ -56,6 +57,7 @@ class Population:
     resample: float = 0.25
     init: str = "prior"
     seed: int = 0
+    first_seed: int = 0
 
     def __post_init__(self):
         for name, value, allowed in (("pbt-fitness", self.fitness, FITNESS), ("pbt-replay", self.replay, REPLAYS),
@@ -78,7 +80,7 @@ class Population:
     def spec(self) -> dict:
         return {"search": "pbt", "base": artifacts.config_dict(self.config),
                 "space": {k: dataclasses.asdict(v) for k, v in self.space.items()},
-                **{k: getattr(self, k) for k in ("size", "every", "fitness", "replay", "fraction", "resample", "init", "seed")}}
+                **{k: getattr(self, k) for k in ("size", "every", "fitness", "replay", "fraction", "resample", "init", "seed", "first_seed")}}
 
     def rng(self, step: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, step])
@@ -188,7 +190,7 @@ def train(pop: Population, out: Path | None = None, progress: bool = True, check
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
     steps = _Steps(pop, None if out is None else Path(out))
-    keys = np.stack([np.asarray(jax.random.PRNGKey(m)) for m in range(pop.size)])
+    keys = np.stack([np.asarray(jax.random.PRNGKey(pop.first_seed + m)) for m in range(pop.size)])
     result = run(pop.config, keys, hyper_of(pop.config, pop.initial()), stop_when_solved=False, progress=progress,
                  checkpoint=None if out is None else Path(out) / CHECKPOINT, checkpoint_seconds=checkpoint_seconds,
                  resume=True, on_chunk=steps)

@@ -125,6 +125,9 @@ class Args:
     """--search optuna: Optuna's TPE (default) or random sampler."""
     pruner: Literal["median", "none"] | None = None
     """--search optuna: median (default; Optuna's MedianPruner at every chunk) or none."""
+    compute: int | None = None
+    """--search optuna: env steps the trials may spend together; then the running ones stop
+    (told as pruned) and no new one starts (default: no cap)."""
     population: int | None = None
     """--search pbt: members (default 8); member m trains on seed m."""
     pbt_every: int | None = None
@@ -153,14 +156,14 @@ def check_args(args: Args) -> None:
     check_seconds("--checkpoint-seconds", args.checkpoint_seconds)
     if args.process_id >= args.num_processes:
         raise ValueError(f"--process-id={args.process_id}: must be below --num-processes={args.num_processes}")
-    for flag, value in (("--trials", args.trials), ("--batch", args.batch)):
+    for flag, value in (("--trials", args.trials), ("--batch", args.batch), ("--compute", args.compute)):
         if value is not None:
             check_count(flag, value)
     for flag, value in (("--population", args.population), ("--pbt-every", args.pbt_every)):
         if value is not None:
             check_count(flag, value, 2 if flag == "--population" else 1)
     flags = {"optuna": {"--trials": args.trials, "--batch": args.batch, "--objective": args.objective,
-                        "--sampler": args.sampler, "--pruner": args.pruner},
+                        "--sampler": args.sampler, "--pruner": args.pruner, "--compute": args.compute},
              "pbt": {"--population": args.population, "--pbt-every": args.pbt_every, "--pbt-fitness": args.pbt_fitness,
                      "--pbt-replay": args.pbt_replay, "--pbt-init": args.pbt_init},
              "grid": {"--seeds": args.seeds, "--stop-when-solved": args.stop_when_solved or None, "--track": args.track,
@@ -329,7 +332,7 @@ def _study(args: Args) -> list[dict]:
 
     config = _search_config(args)
     study = optuna_search.Study(config, space.parse(args.space, config), args.trials or 32, args.batch or 8,
-                                args.objective or "solve", args.sampler or "tpe", args.pruner or "median")
+                                args.objective or "solve", args.sampler or "tpe", args.pruner or "median", compute=args.compute)
     out = Path(args.out or Path("runs") / f"search-optuna-{time.strftime('%Y%m%d-%H%M%S')}")
     resumed, _held = _prepare(out, study.spec(), args.force)
     print(f"jaxddpg.sweep --search optuna{' (resumed)' if resumed else ''}: {study.trials} trials, {study.batch} at a time, "

@@ -106,6 +106,17 @@ def test_a_pruned_trial_hands_its_place_to_the_next_inside_the_running_batch(tmp
     assert seen == [100, 200, 300]  # one run set: the five trials in three chunks, two places
 
 
+def test_a_compute_cap_stops_the_running_trials_and_starts_no_more(tmp_path):
+    """Two places, 300 env steps the study may spend: after the second chunk the two trials
+    have spent 400, so both stop there, told as pruned by the cap, and none of the other eight
+    starts."""
+    s = optuna_search.search(_study(trials=10, compute=300), tmp_path / "cap", progress=False)
+    trials = s.get_trials()
+    assert [t.state for t in trials] == [TrialState.PRUNED] * 2
+    assert [(t.user_attrs["stopped"], t.user_attrs["env_steps"]) for t in trials] == [("compute", 200)] * 2
+    assert optuna_search.spent(s) == 400
+
+
 def test_a_killed_study_resumes_and_runs_its_running_trials_again(tmp_path):
     """A trial left running (the process died) is failed on resume and queued again with its
     settings and seed; the study then finishes its count of trials."""
