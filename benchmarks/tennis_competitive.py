@@ -74,9 +74,9 @@ def play_league(trained: dict[str, list]) -> list[dict]:
         agent = build(config(algorithm, EVALUATIONS, 1)).agent
         players += [league.agent_player(f"{algorithm}-{i}", agent, v, 2, algorithm) for i, v in enumerate(variables)]
     players.append(league.builtin_player())
-    right, left, points = league.play(env, task, players, LEAGUE_POINTS, jax.random.PRNGKey(0))
+    first, second, points = league.play(env, task, players, LEAGUE_POINTS, jax.random.PRNGKey(0))
     names = [p.name for p in players]
-    return league.table(names, right, left, points, names.index(league.BUILTIN), 1000, 0)
+    return league.table(names, first, second, points, names.index(league.BUILTIN), 1000, 0)
 
 
 def match_gif(algorithm: str, actor, total_steps: int):

@@ -6,7 +6,8 @@ with the league game's sizes (for ``evojax/slimevolley-2p``: a run of ``evojax/s
 or of the two-seat game itself); the greedy policy of its agent 0 plays either seat, each
 seat seeing the game from its own side. ``--builtin`` adds the game's built-in policy, which
 then anchors the ratings at 1200 (ML-Agents' initial Elo); otherwise their mean sits there.
-Every pair plays ``--games`` games, half with each player on the right, each from its own
+Every pair plays ``--games`` games, half with each player in seat 0 (agent 0: SlimeVolley's
+right, competitive Tennis's racket A), each from its own
 serve; the side with more points when a game ends wins it, and a game level on points at the
 time limit is a draw. Writes league.csv (the table), league.json (every pair's record and the
 settings) and league.png (the ratings with their 95% intervals).
@@ -49,7 +50,7 @@ class Args:
     env: str = "evojax/slimevolley-2p"
     """The two-seat game they play."""
     games: int = 100
-    """Games per pair, half with each player on the right (an even number)."""
+    """Games per pair, half with each player in seat 0 (an even number)."""
     builtin: bool = True
     """Add the game's built-in policy as a player."""
     seed: int = 0
@@ -95,36 +96,37 @@ def agent_player(name: str, agent, variables, num_agents: int, kind: str) -> Pla
 
 
 def play(env, task, players: list[Player], games: int, key: jax.Array):
-    """Every pair's games: (right, left, right's points) each, one array per field, games
-    per pair in pair order, the first half of each pair's with the lower index on the right."""
+    """Every pair's games: (seat 0's player, seat 1's, seat 0's points) each, one array per
+    field, games per pair in pair order, the first half of each pair's with the lower index in
+    seat 0."""
     programs = {}
 
-    def program(right: Player, left: Player):
-        def scores(v_right, v_left, keys):
-            policy = lambda obs: jnp.stack([right.act(v_right, obs[:, 0]), left.act(v_left, obs[:, 1])], 1)
-            seats = jnp.array([right.builtin, left.builtin])
-            seat = (lambda states: jax.vmap(env.seat_builtin, in_axes=(0, None))(states, seats)) if right.builtin or left.builtin else None
+    def program(first: Player, second: Player):
+        def scores(v_first, v_second, keys):
+            policy = lambda obs: jnp.stack([first.act(v_first, obs[:, 0]), second.act(v_second, obs[:, 1])], 1)
+            seats = jnp.array([first.builtin, second.builtin])
+            seat = (lambda states: jax.vmap(env.seat_builtin, in_axes=(0, None))(states, seats)) if first.builtin or second.builtin else None
             return greedy.play(env, task, policy, keys, seat)[0]
 
-        return programs.setdefault((right.kind, left.kind), jax.jit(scores))
+        return programs.setdefault((first.kind, second.kind), jax.jit(scores))
 
-    rights, lefts, points = [], [], []
+    firsts, seconds, points = [], [], []
     for p, (a, b) in enumerate((a, b) for a in range(len(players)) for b in range(a + 1, len(players))):
-        for half, (r, l) in enumerate(((a, b), (b, a))):
+        for half, (f, s) in enumerate(((a, b), (b, a))):
             keys = jax.random.split(jax.random.fold_in(key, 2 * p + half), games // 2)
-            points.append(np.asarray(program(players[r], players[l])(players[r].variables, players[l].variables, keys)))
-            rights.append(np.full(games // 2, r))
-            lefts.append(np.full(games // 2, l))
-    return np.concatenate(rights), np.concatenate(lefts), np.concatenate(points)
+            points.append(np.asarray(program(players[f], players[s])(players[f].variables, players[s].variables, keys)))
+            firsts.append(np.full(games // 2, f))
+            seconds.append(np.full(games // 2, s))
+    return np.concatenate(firsts), np.concatenate(seconds), np.concatenate(points)
 
 
-def table(names: list[str], right, left, points, anchor: int | None, resamples: int, seed: int) -> list[dict]:
+def table(names: list[str], first, second, points, anchor: int | None, resamples: int, seed: int) -> list[dict]:
     """One row per player, best first: its Elo with the 95% interval, and its record."""
-    outcome = np.sign(points) * 0.5 + 0.5  # for the right seat: 1 won, 0.5 level, 0 lost
-    rating, lo, hi = stats.elo_interval(len(names), right, left, outcome, anchor, resamples, seed)
+    outcome = np.sign(points) * 0.5 + 0.5  # for seat 0: 1 won, 0.5 level, 0 lost
+    rating, lo, hi = stats.elo_interval(len(names), first, second, outcome, anchor, resamples, seed)
     rows = []
     for i, name in enumerate(names):
-        mine = np.concatenate([points[right == i], -points[left == i]])
+        mine = np.concatenate([points[first == i], -points[second == i]])
         rows.append({"player": name, "elo": float(rating[i]), "elo_low": float(lo[i]), "elo_high": float(hi[i]),
                      "games": len(mine), "won": int((mine > 0).sum()), "level": int((mine == 0).sum()),
                      "lost": int((mine < 0).sum()), "mean_margin": float(mine.mean())})
@@ -165,7 +167,7 @@ def _check(args: Args):
                          f"(one of {[n for n, e in ENVS.items() if e.two_seat]})")
     check_count("--games", args.games, 2)
     if args.games % 2:
-        raise ValueError(f"--games={args.games}: must be even (half with each player on the right)")
+        raise ValueError(f"--games={args.games}: must be even (half with each player in seat 0)")
     check_count("--resamples", args.resamples, 1)
     check_count("--seed", args.seed, 0)
     if len(set(map(Path, args.runs))) != len(args.runs):
@@ -191,17 +193,17 @@ def main(argv: list[str] | None = None) -> list[dict]:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     players += [builtin_player()] if args.builtin else []
-    right, left, points = play(env, task, players, args.games, jax.random.PRNGKey(args.seed))
+    first, second, points = play(env, task, players, args.games, jax.random.PRNGKey(args.seed))
     names = [p.name for p in players]
-    rows = table(names, right, left, points, names.index(BUILTIN) if args.builtin else None, args.resamples, args.seed)
+    rows = table(names, first, second, points, names.index(BUILTIN) if args.builtin else None, args.resamples, args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]))
     w.writeheader()
     w.writerows({k: f"{v:.1f}" if isinstance(v, float) else v for k, v in r.items()} for r in rows)
     atomic_write(args.out / "league.csv", buf.getvalue())
-    pairs = [{"right": names[r], "left": names[l], "games": int(n), "right_mean_points": float(points[(right == r) & (left == l)].mean())}
-             for (r, l), n in zip(*np.unique(np.stack([right, left], 1), axis=0, return_counts=True))]
+    pairs = [{"seat0": names[f], "seat1": names[s], "games": int(n), "seat0_mean_points": float(points[(first == f) & (second == s)].mean())}
+             for (f, s), n in zip(*np.unique(np.stack([first, second], 1), axis=0, return_counts=True))]
     about = {"env": args.env, "games_per_pair": args.games, "seed": args.seed, "resamples": args.resamples,
              "runs": [str(r) for r in args.runs], "anchor": BUILTIN if args.builtin else "mean", "table": rows, "pairs": pairs}
     atomic_write(args.out / "league.json", json.dumps(about, indent=2) + "\n")

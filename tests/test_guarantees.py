@@ -1,10 +1,11 @@
 """The guarantees every algorithm keeps, checked on one run set per algorithm (PRIORITIZED:
 MPE, prioritised replay, 3 runs over the suite's 2 devices, padded to 4, in chunks of 100
 steps): it trains and refreshes its priorities, each run alone on one device in one scan
-gets the set's numbers, and a set stopped after 2 chunks and resumed ends with them too.
-The layout and resume guarantees also hold on gymnax's env state and in self-play, whose
-pool of past selves is part of the carry, and a set on Brax's mjx state, which holds
-zero-size arrays, runs chunk after chunk and resumes.
+gets the set's numbers, and a set stopped in its last chunk's callback and resumed ends with
+them too. The layout and resume guarantees also hold on gymnax's env state, on zero-sum
+Tennis against its scripted player, and in self-play, whose pool of past selves is part of
+the carry, and a set on Brax's mjx state, which holds zero-size arrays, runs chunk after
+chunk and resumes.
 
 One test per algorithm or env, so its programs (the set's, and a lone run's) compile once,
 in one worker."""
@@ -81,6 +82,14 @@ def _trains(r):
 
 def test_layout_and_resume_change_no_number_on_gymnax(tmp_path):
     c = TINY.replace(env="gymnax/Pendulum-v1")
+    r = run(c, keys(), progress=False, stop_when_solved=False)
+    _trains(r)
+    _each_run_alone_gets_the_sets_numbers(c, r)
+    _resumes_to_the_sets_numbers(c, r, tmp_path / "ckpt.npz")
+
+
+def test_layout_and_resume_change_no_number_on_zero_sum_tennis_against_its_scripted_player(tmp_path):
+    c = TINY.replace(env="tennis-competitive", opponent="builtin")
     r = run(c, keys(), progress=False, stop_when_solved=False)
     _trains(r)
     _each_run_alone_gets_the_sets_numbers(c, r)
