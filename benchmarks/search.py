@@ -91,7 +91,7 @@ def grid(config: Config, dims, runs: int, repeat: int) -> tuple[list[dict], floa
     points = grid_points(dims, runs)
     keys = np.stack([np.asarray(jax.random.PRNGKey(1000 * repeat + i)) for i in range(len(points))])
     start = time.perf_counter()
-    result = run(config, keys, pbt.hyper_of(config, points), stop_when_solved=False, progress=False)
+    result = run(config, keys, space.hyper_of(config, points), stop_when_solved=False, progress=False)
     seconds = time.perf_counter() - start
     task = task_of(config)
     out = []

@@ -17,6 +17,7 @@ import jax
 import numpy as np
 
 from jaxddpg.config import Config, check_read, reading, traced_fields
+from jaxddpg.space import hyper_of
 
 TRACED = traced_fields()
 FIELDS = {f.name: f for f in dataclasses.fields(Config)}
@@ -96,9 +97,7 @@ def runs_of(group: Group, seeds: int) -> tuple[np.ndarray, object]:
     """The keys and traced hyperparameters of a group's runs, setting by setting, seeds
     ``0..seeds-1`` under each (run ``i``: setting ``i // seeds``, seed ``i % seeds``)."""
     keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for _ in group.settings for s in range(seeds)])
-    base = group.config.hyper()
-    rows = [base._replace(**{k: np.float32(v) for k, v in s.items()}) for s in group.settings for _ in range(seeds)]
-    return keys, jax.tree.map(lambda *xs: np.asarray(xs, np.float32), *rows)
+    return keys, hyper_of(group.config, [s for s in group.settings for _ in range(seeds)])
 
 
 def expand(grid: dict[str, list], base: Config) -> list[Group]:

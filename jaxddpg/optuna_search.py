@@ -38,7 +38,7 @@ from jaxddpg.config import Config
 from jaxddpg.episodes import episodes, moving_average, solve_step, solved_episode, summarise
 from jaxddpg.loop import StepLog, task_of
 from jaxddpg.runner import ChunkReport, Restart, check_memory, run
-from jaxddpg.space import Dimension
+from jaxddpg.space import Dimension, hyper_of
 
 STORAGE = "study.db"
 OBJECTIVES = ("solve", "greedy")
@@ -152,18 +152,13 @@ class _Batch:
         """The batch's first trials: keys (batch, 2) and traced values."""
         asked = [self.ask() for _ in range(min(self.study.batch, self.left()))]
         self.places = [t for t, _, _ in asked]
-        return np.stack([k for _, k, _ in asked]), self._hyper([v for _, _, v in asked])
+        return np.stack([k for _, k, _ in asked]), hyper_of(self.study.config, [v for _, _, v in asked])
 
     def left(self) -> int:
         """Trials still to start: none once the compute cap is spent."""
         if self.study.compute is not None and spent(self.s) + self.running >= self.study.compute:
             return 0
         return self.study.trials - finished(self.s) - sum(t is not None for t in self.places)
-
-    def _hyper(self, values: list[dict]):
-        base = self.study.config.hyper()
-        rows = [base._replace(**{k: np.float32(v) for k, v in vs.items()}) for vs in values]
-        return jax.tree.map(lambda *xs: np.asarray(xs, np.float32), *rows)
 
     def __call__(self, chunk: ChunkReport):
         now = time.perf_counter()
@@ -201,7 +196,7 @@ class _Batch:
                 runs.append(i), keys.append(key), values.append(vs)
             else:
                 halt.append(i)
-        hyper = self._hyper(values) if values else jax.tree.map(lambda x: np.zeros(0, np.float32), self.study.config.hyper())
+        hyper = hyper_of(self.study.config, values) if values else jax.tree.map(lambda x: np.zeros(0, np.float32), self.study.config.hyper())
         return Restart(np.asarray(runs, np.int64), np.asarray(keys, np.uint32).reshape(len(runs), 2), hyper,
                        np.asarray(halt, np.int64))
 

@@ -31,7 +31,7 @@ from jaxddpg.config import Config
 from jaxddpg.episodes import moving_average
 from jaxddpg.loop import task_of
 from jaxddpg.runner import ChunkReport, Exploit, check_memory, run
-from jaxddpg.space import Dimension
+from jaxddpg.space import Dimension, hyper_of
 
 FITNESS = ("avg100", "greedy")
 REPLAYS = ("own", "donor")
@@ -156,13 +156,6 @@ class _Steps:
         dst = np.asarray(list(donors), np.int64)
         return Exploit(dst, np.asarray([donors[m] for m in dst], np.int64), hyper_of(self.pop.config, self.values),
                        replay=self.pop.replay == "donor")
-
-
-def hyper_of(config: Config, values: list[dict[str, float]]):
-    """The traced values of the members: ``config.hyper()`` with each member's searched ones, (members,) arrays."""
-    base = config.hyper()
-    rows = [base._replace(**{k: np.float32(v) for k, v in vs.items()}) for vs in values]
-    return jax.tree.map(lambda *xs: np.asarray(xs, np.float32), *rows)
 
 
 def _read_rows(out: Path) -> list[dict]:

@@ -12,6 +12,9 @@ import math
 import typing
 from dataclasses import dataclass
 
+import jax
+import numpy as np
+
 from jaxddpg.config import Config, traced_fields, unread
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Config)}
@@ -91,3 +94,11 @@ def _read(flag: str, name: str, text: str) -> Dimension:
     if integer and (low != int(low) or high != int(high)):
         raise ValueError(f"{flag} {name}={text}: {name} counts env steps; LOW and HIGH must be whole")
     return Dimension(low, high, log, integer)
+
+
+def hyper_of(config: Config, values: typing.Sequence[dict]):
+    """The traced values of runs: ``config.hyper()`` with each run's ``values`` (field ->
+    value) in place, as a record of (runs,) float32 arrays."""
+    base = config.hyper()
+    rows = [base._replace(**{k: np.float32(v) for k, v in vs.items()}) for vs in values]
+    return jax.tree.map(lambda *xs: np.asarray(xs, np.float32), *rows)
