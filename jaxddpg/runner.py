@@ -320,9 +320,9 @@ def _start_or_resume(p: _Placement, checkpoint: Path | None, resume: bool) -> _P
     steps = header["steps_done"]
     log, evals = _log_from_arrays(saved_logs) if steps else (None, [])
     earlier = (header.get("wall_seconds", 0.0), header.get("compile_seconds", 0.0))
-    names = jax.tree.structure(p.hyper[0])
-    hyper = (p.layout.place(jax.tree.unflatten(names, [saved_logs[f"hyper/{k}"] for k in p.hyper[0]._fields]))
-             if f"hyper/{p.hyper[0]._fields[0]}" in saved_logs else None)
+    record = type(p.hyper[0])  # the traced values an Exploit set, where the checkpoint holds them
+    hyper = (p.layout.place(record(*(saved_logs[f"hyper/{k}"] for k in record._fields)))
+             if f"hyper/{record._fields[0]}" in saved_logs else None)
     return _Progress(p.layout.place(saved), [log] if steps else [], evals, steps, earlier, hyper)
 
 
@@ -468,7 +468,7 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
     run_steps = layout.field(state.carry, "step")
     chunk = p.program.chunk(length, p.shapes)
     enough = False  # what on_chunk last said
-    places = _Places(p.keys, state.hyper or p.hyper, p.limits, layout.host(p.limits))  # what a Restart changes
+    places = _Places(p.keys, state.hyper or p.hyper, p.limits, layout.host(p.limits))  # what a Restart or Exploit changes
     try:
         with _StopAfterChunk() as stop:
             while not enough:
@@ -540,7 +540,8 @@ def _chunk_loop(config: Config, p: _Placement, state: _Progress, stop_when_solve
 
 class _Places(NamedTuple):
     """Per slot, the keys, traced values and limits ((end, stop) per run) the chunks run
-    with, and the limits on the host ((runs,) each): a placement's, until a ``Restart``."""
+    with, and the limits on the host ((runs,) each): a placement's, until a ``Restart`` or an
+    ``Exploit`` changes them."""
 
     keys: list
     hyper: list
@@ -573,7 +574,6 @@ class _Places(NamedTuple):
         carry = [overwrite(c, p.program.init(k), m) if layout.split(fresh)[i].any() else c
                  for i, (c, k, m) in enumerate(zip(carry, placed_keys, placed_fresh))]
         return _Places(placed_keys, layout.place(hyper), layout.place((end, stop)), (end, stop)), carry
-
 
     def exploit(self, p: "_Placement", carry: list, e: Exploit) -> tuple["_Places", list]:
         """The places with ``e``'s traced values, and the slots' states after its copies."""

@@ -116,7 +116,7 @@ class Args:
     """--search optuna: trials training at once (default 8); a finished or pruned one's place
     goes to the next trial."""
     space: tyro.conf.UseAppendAction[tuple[str, ...]] = ()
-    """--search optuna: a searched traced field, as its name (its declared range) or
+    """--search optuna or pbt: a searched traced field, as its name (its declared range) or
     name=LOW:HIGH[:log] (repeatable; default: every field with a declared range the runs read)."""
     objective: Literal["solve", "greedy"] | None = None
     """--search optuna: solve (default; the env step of solving, unsolved trials censored at
@@ -169,8 +169,8 @@ def check_args(args: Args) -> None:
              "grid": {"--seeds": args.seeds, "--stop-when-solved": args.stop_when_solved or None, "--track": args.track,
                       "--coordinator": args.coordinator},
              "search": {"--space": args.space or None}}
-    wrong = [name for name in flags if name != args.search and not (name == "search" and args.search != "grid")]
-    for flag, value in ((f, v) for name in wrong for f, v in flags[name].items()):
+    applies = {args.search, "search"} if args.search != "grid" else {"grid"}
+    for flag, value in ((f, v) for name in flags if name not in applies for f, v in flags[name].items()):
         if value is not None:
             raise ValueError(f"{flag} does not apply to --search {args.search}"
                              + (" (each trial or member trains on its own seed, its number)" if flag == "--seeds" else ""))
@@ -348,7 +348,7 @@ def _study(args: Args) -> list[dict]:
 
 def sweep(args: Args) -> list[dict]:
     """Runs (or resumes) the sweep ``args`` describes; returns the aggregate table (with
-    --search optuna, the study's trials)."""
+    --search optuna, the study's trials; with pbt, the members)."""
     check_args(args)
     if args.search != "grid":
         return _study(args) if args.search == "optuna" else _population(args)
