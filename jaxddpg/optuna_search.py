@@ -33,7 +33,7 @@ import numpy as np
 import optuna
 from optuna.trial import TrialState
 
-from jaxddpg import artifacts, report
+from jaxddpg import artifacts, report, space
 from jaxddpg.config import Config
 from jaxddpg.episodes import episodes, moving_average, solve_step, solved_episode, summarise
 from jaxddpg.loop import StepLog, task_of
@@ -79,10 +79,7 @@ class Study:
             raise ValueError("--space: nothing to search (the config reads no field with a declared range)")
 
     def spec(self) -> dict:
-        """What a resumed search must match."""
-        return {"search": "optuna", "base": artifacts.config_dict(self.config),
-                "space": {k: dataclasses.asdict(v) for k, v in self.space.items()},
-                **{k: getattr(self, k) for k in ("trials", "batch", "objective", "sampler", "pruner", "sampler_seed", "compute")}}
+        return space.spec("optuna", self)
 
     def distributions(self) -> dict:
         return {k: optuna.distributions.IntDistribution(int(d.low), int(d.high), log=d.log) if d.integer

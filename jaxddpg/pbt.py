@@ -17,7 +17,6 @@ a killed population, run again, resumes from its checkpoint to the same numbers.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +25,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from jaxddpg import artifacts, report
+from jaxddpg import report, space
 from jaxddpg.config import Config
 from jaxddpg.episodes import moving_average
 from jaxddpg.loop import task_of
@@ -78,9 +77,7 @@ class Population:
             raise ValueError("--space: nothing to search (the config reads no field with a declared range)")
 
     def spec(self) -> dict:
-        return {"search": "pbt", "base": artifacts.config_dict(self.config),
-                "space": {k: dataclasses.asdict(v) for k, v in self.space.items()},
-                **{k: getattr(self, k) for k in ("size", "every", "fitness", "replay", "fraction", "resample", "init", "seed", "first_seed")}}
+        return space.spec("pbt", self)
 
     def rng(self, step: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, step])

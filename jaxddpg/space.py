@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
+from jaxddpg import artifacts
 from jaxddpg.config import Config, traced_fields, unread
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Config)}
@@ -102,3 +103,11 @@ def hyper_of(config: Config, values: typing.Sequence[dict]):
     base = config.hyper()
     rows = [base._replace(**{k: np.float32(v) for k, v in vs.items()}) for vs in values]
     return jax.tree.map(lambda *xs: np.asarray(xs, np.float32), *rows)
+
+
+def spec(kind: str, search) -> dict:
+    """What a resumed search must match: its kind, and every field of ``search`` (a dataclass
+    with ``config`` and ``space``, as ``optuna_search.Study`` and ``pbt.Population`` are)."""
+    return {"search": kind, "base": artifacts.config_dict(search.config),
+            "space": {k: dataclasses.asdict(v) for k, v in search.space.items()},
+            **{f.name: getattr(search, f.name) for f in dataclasses.fields(search) if f.name not in ("config", "space")}}
