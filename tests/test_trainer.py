@@ -317,8 +317,8 @@ def test_a_run_stops_right_after_the_step_that_solves_and_one_program_serves_eve
         assert not stopped.log.done[i, solved_at:].any() and not stopped.log.updated[i, solved_at:].any()
     assert len(set(stopped.run_steps.tolist())) > 1  # the seeds solved at different steps
     assert stopped.env_steps == 100 * -(-stopped.run_steps.max() // 100)  # the set stopped after the chunk in which all had solved
-    short = run(TINY, keys[:1], progress=False, stop_when_solved=False)  # 300 steps: the first 250 are the same
-    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[:, :250], short.log), jax.tree.map(lambda x: x[:1], full.log))
+    short = run(TINY, keys[:2], progress=False, stop_when_solved=False)  # 300 steps: the first 250 are the same
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[:, :250], short.log), jax.tree.map(lambda x: x[:2], full.log))
 
 
 def test_greedy_episodes_end_at_done_and_hold_their_final_state():
@@ -347,7 +347,7 @@ def test_the_greedy_evaluation_plays_the_final_actor_and_leaves_training_unchang
     from jaxddpg.episodes import greedy_summary
     from envs.registry import Task
 
-    c = TINY.replace(eval_episodes=4)
+    c = TINY.replace(eval_episodes=2)  # the study tests' program
     keys = jax.random.split(jax.random.PRNGKey(5), 2)
     evaluated = run(c, keys, progress=False, stop_when_solved=False)
     plain = run(c.replace(eval_episodes=0), keys, progress=False, stop_when_solved=False)
@@ -359,7 +359,7 @@ def test_the_greedy_evaluation_plays_the_final_actor_and_leaves_training_unchang
     for i in range(2):
         state = jax.tree.map(lambda x: x[i], evaluated.carry)
         actor = agent.export(state.agent)["actor"]
-        k = jax.random.split(jax.random.fold_in(state.key, EVAL_STREAM), 4)
+        k = jax.random.split(jax.random.fold_in(state.key, EVAL_STREAM), c.eval_episodes)
         scores, _ = greedy.play(env, task, lambda obs: agent.policy(actor, obs), k)
         assert float(scores.mean()) == pytest.approx(float(evaluated.greedy_score[i, -1]), rel=1e-5, abs=1e-7)
     marks = greedy_summary(np.array([0.1, np.nan, 0.6, 2.5]), np.array([10, 20, 30, 40]), Task(marks=(0.5, 2.0)), lambda s: s / 10)
