@@ -23,7 +23,9 @@ cells.
 No JaxMARL IPPO or MAPPO runs here: JaxMARL ships them as scripts in its repository, not in
 the pip package, so none is installable. Writes benchmarks/results/peers.json: the learners
 this run trained (``--peers``), and those of the file's earlier run with the same seeds that
-it did not (each keeps its budget and the machine and date it ran on).
+it did not (each keeps its budget and the machine and date it ran on), and
+benchmarks/results/peers.png: each run of the learners trained, its greedy score against
+wall-clock seconds (``--plot-only`` redraws it from peers.json for ``--peers``).
 
 ``jaxddpg-pbt`` is a population of the fast preset (``PBT``; ``jaxddpg.pbt``) trained as one
 run set: its greedy score at an evaluation is its best member's, and the table's held column
@@ -32,6 +34,7 @@ own evaluations).
 
     python -m benchmarks.peers [--seeds 4] [--peers ppo sac jaxddpg-fast jaxddpg jaxddpg-pbt]
                                [--steps ppo=2250000 sac=75000 jaxddpg-fast=90000 jaxddpg=85000 jaxddpg-pbt=60000]
+                               [--plot-only]
 """
 from __future__ import annotations
 
@@ -50,7 +53,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import count, machine, read, table, write  # noqa: E402
+from benchmarks.common import RESULTS, count, machine, read, table, write  # noqa: E402
 from envs.adapters.brax import TennisJoint, device_put_replicated_shim  # noqa: E402
 from envs import registry  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
@@ -204,12 +207,27 @@ def first(timeline, mark: float):
     return hit[0] if hit else None
 
 
+def plot(results: dict, peers: list[str]) -> None:
+    """peers.png: every run of ``peers``, its greedy score against wall-clock seconds."""
+    from jaxddpg.report import plot_timelines
+
+    runs = {peer: [[(t["seconds"], t["greedy_score"]) for t in r["timeline"] if "greedy_score" in t] for r in results[peer]]
+            for peer in peers}
+    plot_timelines(RESULTS / "peers.png", runs, HELD[0], f"greedy {EPISODES}-episode average")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=count, default=4)
     parser.add_argument("--steps", nargs="+", default=[], metavar="NAME=N", help="env-step budgets, e.g. ppo=3000000")
     parser.add_argument("--peers", nargs="+", default=list(BUDGETS), choices=list(BUDGETS))
+    parser.add_argument("--plot-only", action="store_true", help="redraw peers.png from peers.json for --peers; no training")
     args = parser.parse_args()
+    if args.plot_only:
+        saved = (read("peers") or {}).get("results", {})
+        if missing := [p for p in args.peers if p not in saved]:
+            parser.error(f"--plot-only: benchmarks/results/peers.json holds no runs of {', '.join(missing)}")
+        return plot(saved, args.peers)
     budgets = dict(BUDGETS)
     for item in args.steps:
         name, _, n = item.partition("=")
@@ -247,6 +265,7 @@ def main() -> None:
                 measured[peer] = previous.get("measured", {}).get(peer, previous["machine"])
     write("peers", {"budgets": budgets, "seeds": args.seeds, "episodes_per_evaluation": EPISODES, "ppo": PPO, "sac": SAC,
                     "results": results, "measured": measured})
+    plot(results, args.peers)
     print(table(["learner", "greedy 100-episode avg >= 0.5", "s to greedy 0.5", "s to greedy 2.0",
                  f"s to greedy {HELD[0]} held {HELD[1]} evaluations", "best greedy avg",
                  "episodes to solve (training)", "s to solve (training)"], rows))

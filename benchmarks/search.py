@@ -22,10 +22,14 @@ run then held >= 90% of it, and the best run's settings. With --rescue, TPE (its
 the write-up's values) and PBT (``init="config"``) search the neighbourhood of the write-up's
 set: does any run solve, and which field moves first.
 
-Writes benchmarks/results/search.json, a table, and search_lineage.png (the last PBT repeat's
-lineage, and with --rescue search_rescue_lineage.png).
+--compute gives random and TPE more budgets than --runs (TPE samples at random for its
+first --runs trials, so it models only past them); grid and PBT always spend --runs.
 
-    python -m benchmarks.search [--budget 30000] [--runs 8] [--repeats 3] [--methods grid random tpe pbt pbt-donor] [--rescue]
+Writes benchmarks/results/<--name>.json (default search.json), a table, and
+<name>_lineage.png (the last PBT repeat's lineage, and with --rescue <name>_rescue_lineage.png).
+
+    python -m benchmarks.search [--budget 30000] [--runs 8] [--compute 8] [--repeats 3]
+                                [--methods grid random tpe pbt pbt-donor] [--rescue] [--name search]
 """
 from __future__ import annotations
 
@@ -102,9 +106,11 @@ def grid(config: Config, dims, runs: int, repeat: int) -> tuple[list[dict], floa
     return out, seconds
 
 
-def optuna_method(config: Config, dims, runs: int, repeat: int, sampler: str, pruner: str, first: dict | None = None):
+def optuna_method(config: Config, dims, runs: int, repeat: int, sampler: str, pruner: str, first: dict | None = None,
+                  budgets: int | None = None):
+    """A study of ``runs`` trials at once until ``budgets`` (default ``runs``) budgets are spent."""
     study = optuna_search.Study(config, dims, trials=10_000, batch=runs, sampler=sampler, pruner=pruner,
-                                sampler_seed=repeat, compute=runs * config.total_steps)
+                                sampler_seed=repeat, compute=(budgets or runs) * config.total_steps)
     folder = Path(tempfile.mkdtemp(prefix=f"search-{sampler}-"))
     try:
         if first is not None:  # the study's first trial: the given values
@@ -159,7 +165,11 @@ def main() -> None:
     ap.add_argument("--chunk-steps", type=count, default=2_500, help="env steps between evaluations and reports")
     ap.add_argument("--pbt-every", type=count, default=5_000)
     ap.add_argument("--rescue", action="store_true", help="also TPE and PBT from the write-up's collapsing set")
+    ap.add_argument("--compute", type=count, default=None, help="budgets random and tpe spend (default --runs)")
+    ap.add_argument("--name", default="search", help="the results' name under benchmarks/results/")
     args = ap.parse_args()
+    if args.compute not in (None, args.runs) and (args.rescue or {"grid", "pbt", "pbt-donor"} & set(args.methods)):
+        ap.error(f"--compute {args.compute}: grid, pbt and --rescue spend --runs budgets; give --methods random tpe")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     config = Config(total_steps=args.budget, chunk_steps=args.chunk_steps)
     dims = space.parse(args.space, config)
@@ -171,11 +181,11 @@ def main() -> None:
                 runs, seconds = grid(config, dims, args.runs, repeat)
             elif method.startswith("pbt"):
                 runs, seconds, _ = pbt_method(config, dims, args.runs, repeat, args.pbt_every,
-                                              lineage=RESULTS / "search_lineage.png" if method == "pbt" else None,
+                                              lineage=RESULTS / f"{args.name}_lineage.png" if method == "pbt" else None,
                                               replay="donor" if method == "pbt-donor" else "own")
             else:
                 runs, seconds = optuna_method(config, dims, args.runs, repeat, "tpe" if method == "tpe" else "random",
-                                              "median" if method == "tpe" else "none")
+                                              "median" if method == "tpe" else "none", budgets=args.compute)
             rows.append({"repeat": repeat, **summary(method, runs, seconds, dims)})
             print(rows[-1], flush=True)
     rescue = []
@@ -186,11 +196,12 @@ def main() -> None:
         runs, seconds = optuna_method(writeup, near, args.runs, 0, "tpe", "median", first=start)
         rescue.append({**summary("tpe from the write-up's set", runs, seconds, near), "first_moves": []})
         runs, seconds, lineage = pbt_method(writeup, near, args.runs, 0, args.pbt_every, init="config",
-                                            lineage=RESULTS / "search_rescue_lineage.png")
+                                            lineage=RESULTS / f"{args.name}_rescue_lineage.png")
         rescue.append({**summary("pbt from the write-up's set", runs, seconds, near), "first_moves": first_moves(lineage, start, near)})
         print(rescue, flush=True)
-    path = write("search", {"budget": args.budget, "runs": args.runs, "repeats": args.repeats, "space": args.space,
-                            "chunk_steps": args.chunk_steps, "pbt_every": args.pbt_every, "rows": rows, "rescue": rescue})
+    path = write(args.name, {"budget": args.budget, "runs": args.runs, "compute": args.compute or args.runs, "repeats": args.repeats,
+                             "space": args.space, "chunk_steps": args.chunk_steps, "pbt_every": args.pbt_every, "rows": rows,
+                             "rescue": rescue})
     headers = ["method", "repeat", "runs", "solved", "share of env steps in solving runs", "s to first solve",
                "best greedy", "held (evals)", "best settings"]
     print(table(headers, [[r["method"], r.get("repeat", "-"), r["runs"], r["solved"], r["share_solving"],

@@ -314,6 +314,22 @@ def plot_lineage(path: Path, fields: dict[str, bool], rows: list[dict], members:
     _save(fig, path)
 
 
+def plot_timelines(path: Path, runs_by_label: dict[str, list[list[tuple[float, float]]]], mark: float | None, ylabel: str) -> None:
+    """Runs' evaluations against wall-clock seconds, a colour per learner and a line per run
+    (each run a list of (seconds, score)); ``mark``: a dashed line."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, (label, runs) in enumerate(runs_by_label.items()):
+        for j, points in enumerate(runs):
+            ax.plot(*zip(*points), lw=1, marker=".", ms=3, color=f"C{i % 10}", label=f"{label} ({len(runs)} runs)" if j == 0 else None)
+    if mark is not None:
+        ax.axhline(mark, color="k", ls="--", lw=1)
+    ax.set_xlabel("wall-clock seconds, compile included")
+    ax.set_ylabel(ylabel)
+    ax.legend()
+    _save(fig, path)
+
+
 def plot_run_averages(path: Path, curves: list[np.ndarray], labels: list[str], title: str, target: float | None = 0.5) -> None:
     """Each run's 100-episode average against the episode, one line per run."""
     plt = _pyplot()
