@@ -38,7 +38,7 @@ from jaxddpg.config import Config
 from jaxddpg.episodes import episodes, moving_average, solve_step, solved_episode, summarise
 from jaxddpg.loop import StepLog, task_of
 from jaxddpg.runner import ChunkReport, Restart, check_memory, run
-from jaxddpg.space import Dimension, hyper_of
+from jaxddpg.space import Dimension
 
 STORAGE = "study.db"
 OBJECTIVES = ("solve", "greedy")
@@ -149,7 +149,7 @@ class _Batch:
         """The batch's first trials: keys (batch, 2) and traced values."""
         asked = [self.ask() for _ in range(min(self.study.batch, self.left()))]
         self.places = [t for t, _, _ in asked]
-        return np.stack([k for _, k, _ in asked]), hyper_of(self.study.config, [v for _, _, v in asked])
+        return np.stack([k for _, k, _ in asked]), space.hyper_of(self.study.config, [v for _, _, v in asked])
 
     def left(self) -> int:
         """Trials still to start: none once the compute cap is spent."""
@@ -193,7 +193,7 @@ class _Batch:
                 runs.append(i), keys.append(key), values.append(vs)
             else:
                 halt.append(i)
-        hyper = hyper_of(self.study.config, values) if values else jax.tree.map(lambda x: np.zeros(0, np.float32), self.study.config.hyper())
+        hyper = space.hyper_of(self.study.config, values)
         return Restart(np.asarray(runs, np.int64), np.asarray(keys, np.uint32).reshape(len(runs), 2), hyper,
                        np.asarray(halt, np.int64))
 

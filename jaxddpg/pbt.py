@@ -30,7 +30,7 @@ from jaxddpg.config import Config
 from jaxddpg.episodes import moving_average
 from jaxddpg.loop import task_of
 from jaxddpg.runner import ChunkReport, Exploit, check_memory, run
-from jaxddpg.space import Dimension, hyper_of
+from jaxddpg.space import Dimension
 
 FITNESS = ("avg100", "greedy")
 REPLAYS = ("own", "donor")
@@ -151,7 +151,7 @@ class _Steps:
         if not donors:
             return None
         dst = np.asarray(list(donors), np.int64)
-        return Exploit(dst, np.asarray([donors[m] for m in dst], np.int64), hyper_of(self.pop.config, self.values),
+        return Exploit(dst, np.asarray([donors[m] for m in dst], np.int64), space.hyper_of(self.pop.config, self.values),
                        replay=self.pop.replay == "donor")
 
 
@@ -181,7 +181,7 @@ def train(pop: Population, out: Path | None = None, progress: bool = True, check
         Path(out).mkdir(parents=True, exist_ok=True)
     steps = _Steps(pop, None if out is None else Path(out))
     keys = np.stack([np.asarray(jax.random.PRNGKey(pop.first_seed + m)) for m in range(pop.size)])
-    result = run(pop.config, keys, hyper_of(pop.config, pop.initial()), stop_when_solved=False, progress=progress,
+    result = run(pop.config, keys, space.hyper_of(pop.config, pop.initial()), stop_when_solved=False, progress=progress,
                  checkpoint=None if out is None else Path(out) / CHECKPOINT, checkpoint_seconds=checkpoint_seconds,
                  resume=True, on_chunk=steps)
     if steps._saved:  # resumed at the end: no chunk left to run

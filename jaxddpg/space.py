@@ -99,8 +99,10 @@ def _read(flag: str, name: str, text: str) -> Dimension:
 
 def hyper_of(config: Config, values: typing.Sequence[dict]):
     """The traced values of runs: ``config.hyper()`` with each run's ``values`` (field ->
-    value) in place, as a record of (runs,) float32 arrays."""
+    value) in place, as a record of (runs,) float32 arrays (of length 0 for no runs)."""
     base = config.hyper()
+    if not values:
+        return jax.tree.map(lambda x: np.zeros(0, np.float32), base)
     rows = [base._replace(**{k: np.float32(v) for k, v in vs.items()}) for vs in values]
     return jax.tree.map(lambda *xs: np.asarray(xs, np.float32), *rows)
 
