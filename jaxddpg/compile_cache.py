@@ -7,6 +7,7 @@ is the one JAX would trace and XLA would compile, so the numbers do not change.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.metadata
 import os
@@ -59,17 +60,24 @@ _PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy")
 _FLAGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_threefry_partitionable")
 
 
+@functools.lru_cache(maxsize=None)
+def _resolved(file: str) -> Path:
+    """A module file's real path, resolved once per process (a call per loaded module, per
+    program, cost more than hashing the sources)."""
+    return Path(file).resolve()
+
+
 def _sources_digest() -> str:
     """A hash of the Python sources a trace may read: jaxddpg's and envs' own, and every
     loaded module outside the Python installation (a user's env or agent, tests), so an edit
     to any of them retraces."""
     root = Path(__file__).resolve().parent.parent
-    installed = tuple(str(Path(p).resolve()) for p in {sys.prefix, sys.base_prefix, sys.exec_prefix})
+    installed = tuple(str(_resolved(p)) for p in {sys.prefix, sys.base_prefix, sys.exec_prefix})
     files = {p.resolve() for package in ("jaxddpg", "envs") for p in (root / package).rglob("*.py")}
     for module in list(sys.modules.values()):
         file = getattr(module, "__file__", None)
-        if file and file.endswith(".py") and not str(Path(file).resolve()).startswith(installed):
-            files.add(Path(file).resolve())
+        if file and file.endswith(".py") and not str(path := _resolved(file)).startswith(installed):
+            files.add(path)
     h = hashlib.sha256()
     for path in sorted(files):
         h.update(str(path).encode())

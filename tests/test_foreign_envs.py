@@ -130,6 +130,16 @@ def test_pendulum_is_one_agent_whose_action_spans_the_torque_and_which_truncates
         env.step(s, jnp.zeros((2, 1)))
 
 
+def _rollout(env, key, actions):
+    """``env`` reset with ``key`` and stepped through ``actions`` ((T, 1, A)), in one program:
+    the last state and every step's."""
+    def step(state, a):
+        state = env.step(state, a)
+        return state, state
+
+    return jax.jit(lambda k, a: jax.lax.scan(step, env.reset(k), a))(key, actions)
+
+
 def test_brax_envs_are_one_agent_with_brax_rewards_terminations_and_the_adapters_time_limit():
     """Brax's reacher (never terminates: truncated at Gymnasium's 50 steps) and
     inverted_double_pendulum (terminates once the tip falls), stepped through the adapter
@@ -139,31 +149,25 @@ def test_brax_envs_are_one_agent_with_brax_rewards_terminations_and_the_adapters
     assert sizes == {"brax/reacher": (1, 11, 2, 50), "brax/inverted_double_pendulum": (1, 8, 1, 1000),
                      "brax/halfcheetah": (1, 17, 6, 1000)}
     assert ENVS["brax/reacher"].task.marks == (-3.75,) and ENVS["brax/inverted_double_pendulum"].task.target == 9100.0
-    key = jax.random.PRNGKey(0)
     env = Brax("reacher", 50)
-    s = env.reset(key)
-    total = 0.0
-    for t in range(50):
-        key, sub = jax.random.split(key)
-        a = jax.random.uniform(sub, (1, 2), minval=-1.5, maxval=1.5)  # outside [-1, 1]: clipped
-        s = env.step(s, a)
-        clipped = np.clip(np.asarray(a[0]), -1, 1)
-        # Brax's reacher: minus the fingertip-to-target distance (the last 3 observations), minus |a|^2
-        want = -np.linalg.norm(np.asarray(s.obs[0, -3:])) - np.sum(clipped ** 2)
-        assert float(s.reward[0]) == pytest.approx(want, rel=1e-4, abs=1e-5)
-        total += float(s.reward[0])
-        assert float(s.info["terminated"]) == 0 and float(s.done) == float(t == 49)
-    assert float(s.info["truncation"]) == 1 and float(s.info["returns"][0]) == pytest.approx(total, rel=1e-5)
+    actions = jax.random.uniform(jax.random.PRNGKey(0), (50, 1, 2), minval=-1.5, maxval=1.5)  # outside [-1, 1]: clipped
+    s, steps = _rollout(env, jax.random.PRNGKey(0), actions)
+    clipped = np.clip(np.asarray(actions[:, 0]), -1, 1)
+    # Brax's reacher: minus the fingertip-to-target distance (the last 3 observations), minus |a|^2
+    want = -np.linalg.norm(np.asarray(steps.obs[:, 0, -3:]), axis=-1) - np.sum(clipped ** 2, axis=-1)
+    np.testing.assert_allclose(steps.reward[:, 0], want, rtol=1e-4, atol=1e-5)
+    np.testing.assert_array_equal(steps.info["terminated"], 0)
+    np.testing.assert_array_equal(steps.done, np.arange(50) == 49)
+    assert float(s.info["truncation"]) == 1 and float(s.info["returns"][0]) == pytest.approx(float(np.sum(steps.reward)), rel=1e-5)
     with pytest.raises(ValueError, match=r"shape \(1, 2\)"):
         env.step(s, jnp.zeros((2, 2)))
     env = Brax("inverted_double_pendulum", 1000)
-    s = env.reset(jax.random.PRNGKey(1))
-    for t in range(1000):
-        s = env.step(s, jnp.ones((1, 1)))  # full push one way: the poles fall
-        if float(s.done):
-            break
-    assert t < 100 and float(s.info["terminated"]) == 1 and float(s.info["truncation"]) == 0
-    assert float(s.reward[0]) < 0  # the falling step pays no alive bonus, only the penalties
+    _, steps = _rollout(env, jax.random.PRNGKey(1), jnp.ones((100, 1, 1)))  # full push one way: the poles fall
+    done = np.flatnonzero(np.asarray(steps.done))
+    assert done.size, "still up after 100 steps"
+    t = done[0]
+    assert float(steps.info["terminated"][t]) == 1 and float(steps.info["truncation"][t]) == 0
+    assert float(steps.reward[t, 0]) < 0  # the falling step pays no alive bonus, only the penalties
     with pytest.raises(ValueError, match="max_steps must be a positive int"):
         Brax("reacher", 0)
 
