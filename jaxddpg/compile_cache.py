@@ -73,7 +73,7 @@ def _sources_digest() -> str:
     to any of them retraces."""
     root = Path(__file__).resolve().parent.parent
     installed = tuple(str(_resolved(p)) for p in {sys.prefix, sys.base_prefix, sys.exec_prefix})
-    files = {p.resolve() for package in ("jaxddpg", "envs") for p in (root / package).rglob("*.py")}
+    files = {_resolved(str(p)) for package in ("jaxddpg", "envs") for p in (root / package).rglob("*.py")}
     for module in list(sys.modules.values()):
         file = getattr(module, "__file__", None)
         if file and file.endswith(".py") and not str(path := _resolved(file)).startswith(installed):
