@@ -183,6 +183,13 @@ def main() -> None:
     args = parser.parse_args()
     if args.total_steps is not None and args.total_steps < EVALUATIONS:
         parser.error(f"--total-steps {args.total_steps}: must be >= {EVALUATIONS}, one chunk per evaluation")
+    sac_peered = [n for n in args.cells if CELLS[n].peer == "sac"]
+    if args.total_steps is not None and sac_peered:
+        from benchmarks.peers import SAC
+
+        if args.total_steps <= SAC["min_replay_size"]:
+            parser.error(f"--total-steps {args.total_steps}: Brax's sac.train, the peer of {', '.join(sac_peered)}, "
+                         f"fills {SAC['min_replay_size']} env steps before it learns; give more")
     results = (read("suite") or {}).get("cells", {})  # the cells and budgets this run does not measure are kept
     for name in args.cells:
         cell = CELLS[name]
