@@ -3,16 +3,17 @@ same budget, many seeds.
 
 Each cell (``CELLS``) trains --seeds seeds of one algorithm on one env with the
 hyperparameters of the published run it stands beside, at the published budget and, with
---long K, at K times it. After every chunk it plays ``EVAL_EPISODES`` noise-free episodes
-of each seed's policy (the model cards report a deterministic policy's mean return over
-10). Per cell and budget: the IQM [95% bootstrap] of the final greedy return over seeds; the
-Kaplan-Meier median env steps and wall seconds to the first greedy return at or above the
-threshold (seeds that never reach it censored at the budget; the seconds are those of the
-whole run set, its seeds sharing the cores, compile included); and the anchor's own number
-and source, or, where the anchor is a peer trained here (Brax's own trainers on Brax's
-envs), the peer's same measures, each seed trained alone. rejax's TD3 and SAC on the
-Pendulum cells join the table where ``benchmarks.rejax_pendulum`` (in a venv of its own) has
-run. Writes benchmarks/results/suite.json, a table and suite.png (the greedy curves).
+--long K, at K times it (env steps of one env, as the sources count them: a cell of many
+envs per seed spreads them over its envs). After every chunk it plays ``EVAL_EPISODES``
+noise-free episodes of each seed's policy (the model cards report a deterministic policy's
+mean return over 10). Per cell and budget: the IQM [95% bootstrap] of the final greedy
+return over seeds; the Kaplan-Meier median env steps and wall seconds to the first greedy
+return at or above the threshold (seeds that never reach it censored at the budget; the
+seconds are those of the whole run set, its seeds sharing the cores, compile included); and
+the anchor's own number and source, or, where the anchor is a peer trained here (Brax's own
+trainers on Brax's envs), the peer's same measures, each seed trained alone. rejax's TD3 and
+SAC on the Pendulum cells join the table where ``benchmarks.rejax_pendulum`` (in a venv of
+its own) has run. Writes benchmarks/results/suite.json, a table and suite.png (the greedy curves).
 
     python -m benchmarks.suite [--seeds 8] [--long 10] [--cells pendulum-td3 reacher-sac ...] [--total-steps N]
 """
@@ -54,6 +55,12 @@ class Cell:
     source: str
     peer: str | None = None
 
+    @property
+    def budget(self) -> int:
+        """The published budget in env steps of one env, as the sources and Brax count them:
+        ``config.total_steps`` steps of all its ``num_envs`` envs."""
+        return self.config.total_steps * self.config.num_envs
+
 
 # SB3's defaults (TD3 and SAC: batch 256, tau 0.005, one update per env step) under the RL
 # Zoo's per-env hyperparameters, as the model cards list them; no normalisation, no clipping.
@@ -76,11 +83,22 @@ CELLS = {
 # budget and machine; the thresholds are Gymnasium's v5 registrations.
 _SB3_SAC = dict(algorithm="sac", batch_size=256, tau=0.005, norm="none", grad_clip=0.0, lr_actor=3e-4, lr_critic=3e-4,
                 hidden=(256, 256), buffer_size=200_000, learning_starts=1000, alpha_init=1.0)
-CELLS |= {
-    f"{env}-sac": Cell(Config(env=f"brax/{env}", total_steps=steps, **_SB3_SAC), ENVS[f"brax/{env}"].task.target,
-                       "Brax sac.train, timed here", "brax.training.agents.sac (benchmarks/peers.py)", peer="sac")
-    for env, steps in (("reacher", 20_000), ("inverted_double_pendulum", 20_000), ("halfcheetah", 50_000))
-}
+_BRAX = (("reacher", 20_000), ("inverted_double_pendulum", 20_000), ("halfcheetah", 50_000))
+"""Brax's envs and their budgets in env steps."""
+_BRAX_LAYOUT = dict(num_envs=32, updates_per_step=8, learning_starts=128)
+"""sac.train's layout (``benchmarks.peers.SAC``): 32 envs per seed, 8 updates after each step
+of them (one per 4 env steps), learning from 4,096 env steps."""
+
+
+def _beside_brax_sac(env: str, **config) -> Cell:
+    return Cell(Config(env=f"brax/{env}", **(_SB3_SAC | config)), ENVS[f"brax/{env}"].task.target, "Brax sac.train, timed here",
+                "brax.training.agents.sac (benchmarks/peers.py)", peer="sac")
+
+
+CELLS |= {f"{env}-sac": _beside_brax_sac(env, total_steps=steps) for env, steps in _BRAX}
+_CHUNK = _BRAX_LAYOUT["num_envs"] * EVALUATIONS
+CELLS |= {f"{env}-sac-32envs": _beside_brax_sac(env, total_steps=-(-steps // _CHUNK) * EVALUATIONS, **_BRAX_LAYOUT)
+          for env, steps in _BRAX}  # the budget rounded up to whole chunks of 32 envs
 
 
 def _reaching(final: list[float], first: list[tuple[int, float] | None], total_steps: int, wall: list[float]) -> dict:
@@ -96,19 +114,21 @@ def _reaching(final: list[float], first: list[tuple[int, float] | None], total_s
 
 
 def measure(cell: Cell, seeds: int, total_steps: int) -> dict:
-    """Trains ``seeds`` seeds of the cell's config for ``total_steps`` env steps, then the
-    cell's peer on the same seeds and budget."""
-    c = cell.config.replace(total_steps=total_steps, chunk_steps=total_steps // EVALUATIONS, eval_episodes=EVAL_EPISODES)
+    """Trains ``seeds`` seeds of the cell's config for ``total_steps`` env steps of one env (a
+    multiple of its ``num_envs`` * ``EVALUATIONS``), then the cell's peer on the same seeds
+    and budget. Env steps in the result count one env's steps, as the peer's do."""
+    n = cell.config.num_envs
+    c = cell.config.replace(total_steps=total_steps // n, chunk_steps=total_steps // n // EVALUATIONS, eval_episodes=EVAL_EPISODES)
     r = run(c, np.stack([jax.random.PRNGKey(s) for s in range(seeds)]), progress=True, stop_when_solved=False)
     first = []
     for i in range(seeds):
         hit = np.nonzero(r.greedy_score[i] >= cell.threshold)[0]
-        first.append((int(r.greedy_step[i, hit[0]]), float(r.seconds_at(int(r.greedy_step[i, hit[0]])))) if len(hit) else None)
+        first.append((int(r.greedy_step[i, hit[0]]) * n, float(r.seconds_at(int(r.greedy_step[i, hit[0]])))) if len(hit) else None)
     out = {"total_steps": total_steps, "seeds": seeds,
            **_reaching([float(x) for x in r.greedy_score[:, -1]], first, total_steps, [r.wall_seconds] * seeds),
            "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
            "env_steps_per_second_per_run": total_steps / max(r.wall_seconds - r.compile_seconds, 1e-9),
-           "greedy_curve": {"env_steps": r.greedy_step[0].tolist(), "returns": r.greedy_score.tolist()}}
+           "greedy_curve": {"env_steps": (r.greedy_step[0] * n).tolist(), "returns": r.greedy_score.tolist()}}
     if cell.peer:
         from benchmarks.peers import brax_peer
 
@@ -132,12 +152,13 @@ def _iqm(m: dict) -> str:
 
 
 def row(name: str, cell: Cell, m: dict) -> list:
-    anchor = cell.anchor if m["total_steps"] == cell.config.total_steps else "-"
+    anchor = cell.anchor if m["total_steps"] == cell.budget else "-"
     if "peer" in m:  # a peer timed here: its own measured numbers
         p = m["peer"]
         anchor = (f"Brax {p['trainer']}: {_iqm(p)}, {p['reached']}/{m['seeds']} reach it, KM median "
                   f"{_shown(p['km_median_seconds'], '{:.0f}')} s")
-    return _columns(cell.config.env, cell.config.algorithm, m, anchor, cell.source)
+    layout = f" ({cell.config.num_envs} envs per seed)" if cell.config.num_envs > 1 else ""
+    return _columns(cell.config.env, cell.config.algorithm + layout, m, anchor, cell.source)
 
 
 def _columns(env: str, algorithm: str, m: dict, anchor: str, source: str) -> list:
@@ -181,8 +202,11 @@ def main() -> None:
     parser.add_argument("--total-steps", type=count, default=None,
                         help="run each cell at this many env steps instead of its budget (a look, not a row beside the anchor)")
     args = parser.parse_args()
-    if args.total_steps is not None and args.total_steps < EVALUATIONS:
-        parser.error(f"--total-steps {args.total_steps}: must be >= {EVALUATIONS}, one chunk per evaluation")
+    for name in args.cells if args.total_steps is not None else ():
+        unit = CELLS[name].config.num_envs * EVALUATIONS
+        if args.total_steps < unit or args.total_steps % unit:
+            parser.error(f"--total-steps {args.total_steps}: {name} needs a positive multiple of {unit} "
+                         f"({CELLS[name].config.num_envs} envs per seed x {EVALUATIONS} evaluations)")
     sac_peered = [n for n in args.cells if CELLS[n].peer == "sac"]
     if args.total_steps is not None and sac_peered:
         from benchmarks.peers import SAC
@@ -193,7 +217,7 @@ def main() -> None:
     results = (read("suite") or {}).get("cells", {})  # the cells and budgets this run does not measure are kept
     for name in args.cells:
         cell = CELLS[name]
-        base = args.total_steps or cell.config.total_steps
+        base = args.total_steps or cell.budget
         for budget in [base] + ([base * args.long] if args.long else []):
             results[f"{name}@{budget}"] = {"cell": name, **measure(cell, args.seeds, budget)}
             print(row(name, cell, results[f"{name}@{budget}"]), flush=True)
