@@ -13,7 +13,8 @@ seconds are those of the whole run set, its seeds sharing the cores, compile inc
 the anchor's own number and source, or, where the anchor is a peer trained here (Brax's own
 trainers on Brax's envs), the peer's same measures, each seed trained alone. rejax's TD3 and
 SAC on the Pendulum cells join the table where ``benchmarks.rejax_pendulum`` (in a venv of
-its own) has run. Writes benchmarks/results/suite.json, a table and suite.png (the greedy curves).
+its own) has run. Writes benchmarks/results/suite.json, a table and suite.png (the greedy
+curves).
 
     python -m benchmarks.suite [--seeds 8] [--long 10] [--cells pendulum-td3 reacher-sac ...] [--total-steps N]
 """
