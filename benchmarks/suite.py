@@ -207,7 +207,7 @@ def main() -> None:
         unit = CELLS[name].config.num_envs * EVALUATIONS
         if args.total_steps < unit or args.total_steps % unit:
             parser.error(f"--total-steps {args.total_steps}: {name} needs a positive multiple of {unit} "
-                         f"({CELLS[name].config.num_envs} envs per seed x {EVALUATIONS} evaluations)")
+                         f"({EVALUATIONS} evaluations x num_envs={CELLS[name].config.num_envs})")
     sac_peered = [n for n in args.cells if CELLS[n].peer == "sac"]
     if args.total_steps is not None and sac_peered:
         from benchmarks.peers import SAC
