@@ -55,13 +55,13 @@ class Preset:
 
 PRESETS = {
     "quick": Preset("the main job: the fast preset (jaxddpg.config.FAST) on 4 seeds, each stopping once solved, at most "
-                    "40k env steps", 4, 40_000, base=FAST, stop_when_solved=True),
+                    "60k vector steps", 4, 60_000, base=FAST, stop_when_solved=True),
     "writeup-figure2": Preset("the write-up's hyperparameters on 8 seeds (its Figure 2, with spread)", 8, 100_000,
                               base=WRITEUP_HYPERPARAMETERS),
     "writeup-figure1": Preset("episodes and time to solve against hidden width (the write-up's Figure 1, with error bars)",
                               4, 100_000, grid=("hidden=16x16,32x32,64x64,128x128,256x256",)),
     "fast": Preset("the fast preset (jaxddpg.config.FAST: many envs per seed) on 8 seeds, each stopping once solved",
-                   8, 40_000, base=FAST, stop_when_solved=True),
+                   8, 60_000, base=FAST, stop_when_solved=True),
     "algorithms": Preset("every algorithm on 8 seeds with one budget (docs/results.md, the comparison)", 8, 100_000,
                          grid=("algorithm=" + ",".join(AGENTS),)),
     "study": Preset("algorithm x replay (uniform, prioritized) on 16 seeds, each the full 100k env steps (the README's "

@@ -166,4 +166,4 @@ def test_the_quick_preset_is_the_fast_config_stopping_once_solved():
 
     spec = _spec(Args(preset="quick"))
     assert spec["seeds"] == 4 and spec["stop_when_solved"] and spec["grid"] == {}
-    assert spec["base"] == config_dict(Config(**FAST).replace(total_steps=40_000))
+    assert spec["base"] == config_dict(Config(**FAST).replace(total_steps=60_000))
