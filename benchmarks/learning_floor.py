@@ -9,7 +9,7 @@ seed with ``learned`` (the test's rule) and writes the pass count per algorithm 
 seen and at the interval's low end. Run it under ``XLA_FLAGS=--xla_cpu_max_isa=AVX`` (or AVX2, ...) too: each
 ISA is another set of trajectories. The rule is checked every CHECK_EVERY env steps, and a
 seed counts once a check finds it learned, as in the test. Writes
-benchmarks/results/learning_floor[-<isa>].json.
+benchmarks/results/learning_floor-<isa>.json, the ISA XLA compiled for (avx512, avx2, ...).
 
     python -m benchmarks.learning_floor [--seeds 32] [--algorithms ddpg td3 ...] [--set alpha_init=1 ...]
 """
@@ -96,6 +96,7 @@ def main() -> None:
 
     set_up_process()
     compile_cache.enable()
+    from benchmarks import host
     from benchmarks.common import count, read, seed_number, table, write
     from jaxddpg import AGENTS
     from jaxddpg.grid import parse_grid
@@ -128,7 +129,8 @@ def main() -> None:
                      f"{rule_fails(low):.3f}",
                      ", ".join(str(args.first_seed + i) for i, ok in enumerate(passed) if not ok) or "-"])
         print(rows[-1], flush=True)
-    name = ("learning_floor" + (f"-{isa.group(1).lower()}" if isa else "") + (f"-{args.total_steps}" if args.total_steps else "")
+    compiled_for = isa.group(1).lower() if isa else host.isa().lower().replace("-", "")  # each ISA is its own trajectories
+    name = (f"learning_floor-{compiled_for}" + (f"-{args.total_steps}" if args.total_steps else "")
             + "".join(f"-{k}={v}" for k, v in changes.items()))
     earlier = (read(name) or {}).get("algorithms", {})  # the algorithms this run did not measure are kept
     write(name, {"seeds": args.seeds, "first_seed": args.first_seed, "rule": f"{NEEDED} of {SEEDS}", "set": changes,
