@@ -13,8 +13,8 @@ seconds are those of the whole run set, its seeds sharing the cores, compile inc
 the anchor's own number and source, or, where the anchor is a peer trained here (Brax's own
 trainers on Brax's envs), the peer's same measures, each seed trained alone. rejax's TD3 and
 SAC on the Pendulum cells join the table where ``benchmarks.rejax_pendulum`` (in a venv of
-its own) has run. Writes benchmarks/results/suite.json, a table and suite.png (the greedy
-curves).
+its own) has run. Writes benchmarks/results/suite.json (each cell with the machine it ran
+on), a table and suite.png (the greedy curves).
 
     python -m benchmarks.suite [--seeds 8] [--long 10] [--cells pendulum-td3 reacher-sac ...] [--total-steps N]
 """
@@ -32,7 +32,7 @@ compile_cache.enable()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks.common import RESULTS, count, read, table, write  # noqa: E402
+from benchmarks.common import RESULTS, count, machine, read, table, write  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
 from jaxddpg import Config, report  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
@@ -55,6 +55,8 @@ class Cell:
     anchor: str
     source: str
     peer: str | None = None
+    settings: str = ""
+    """What sets the row's hyperparameters apart, where two rows share an env and algorithm."""
 
     @property
     def budget(self) -> int:
@@ -91,15 +93,23 @@ _BRAX_LAYOUT = dict(num_envs=32, updates_per_step=8, learning_starts=128)
 of them (one per 4 env steps), learning from 4,096 env steps."""
 
 
-def _beside_brax_sac(env: str, **config) -> Cell:
+_BRAX_RATES = dict(lr_actor=6e-4, lr_critic=6e-4, alpha_init=0.1)
+"""sac.train's learning rate (``benchmarks.peers.SAC``), and its reward scaling of 10 as the
+temperature's start: with rewards x10, Q and the soft target scale by 10 but the entropy term
+does not, so alpha 1 there weighs as alpha 0.1 here (Adam's steps do not see the scale)."""
+
+
+def _beside_brax_sac(env: str, settings: str = "", **config) -> Cell:
     return Cell(Config(env=f"brax/{env}", **(_SB3_SAC | config)), ENVS[f"brax/{env}"].task.target, "Brax sac.train, timed here",
-                "brax.training.agents.sac (benchmarks/peers.py)", peer="sac")
+                "brax.training.agents.sac (benchmarks/peers.py)", peer="sac", settings=settings)
 
 
 CELLS |= {f"{env}-sac": _beside_brax_sac(env, total_steps=steps) for env, steps in _BRAX}
 _CHUNK = _BRAX_LAYOUT["num_envs"] * EVALUATIONS
 CELLS |= {f"{env}-sac-32envs": _beside_brax_sac(env, total_steps=-(-steps // _CHUNK) * EVALUATIONS, **_BRAX_LAYOUT)
           for env, steps in _BRAX}  # the budget rounded up to whole chunks of 32 envs
+CELLS |= {f"{env}-sac-brax": _beside_brax_sac(env, "sac.train's rates", total_steps=-(-steps // _CHUNK) * EVALUATIONS,
+                                              **_BRAX_LAYOUT, **_BRAX_RATES) for env, steps in _BRAX}
 
 
 def _reaching(final: list[float], first: list[tuple[int, float] | None], total_steps: int, wall: list[float]) -> dict:
@@ -158,13 +168,15 @@ def row(name: str, cell: Cell, m: dict) -> list:
         p = m["peer"]
         anchor = (f"Brax {p['trainer']}: {_iqm(p)}, {p['reached']}/{m['seeds']} reach it, KM median "
                   f"{_shown(p['km_median_seconds'], '{:.0f}')} s")
-    layout = f" ({cell.config.num_envs} envs per seed)" if cell.config.num_envs > 1 else ""
-    return _columns(cell.config.env, cell.config.algorithm + layout, m, anchor, cell.source)
+    notes = [f"{cell.config.num_envs} envs per seed"] * (cell.config.num_envs > 1) + [cell.settings] * bool(cell.settings)
+    return _columns(cell.config.env, cell.config.algorithm + (f" ({', '.join(notes)})" if notes else ""), m, anchor, cell.source)
 
 
 def _columns(env: str, algorithm: str, m: dict, anchor: str, source: str) -> list:
+    ran = m.get("machine")
     return [env, algorithm, f"{m['total_steps']:,}", f"{m['seeds']}", _iqm(m), f"{m['reached']}/{m['seeds']}",
-            _shown(m["km_median_steps"], "{:,.0f}"), _shown(m["km_median_seconds"], "{:.0f}"), anchor, source]
+            _shown(m["km_median_steps"], "{:,.0f}"), _shown(m["km_median_seconds"], "{:.0f}"), anchor, source,
+            f"{ran['cpu']}, {ran['isa']}, {ran['date']}" if ran else "-"]
 
 
 def rejax_rows() -> list:
@@ -220,13 +232,13 @@ def main() -> None:
         cell = CELLS[name]
         base = args.total_steps or cell.budget
         for budget in [base] + ([base * args.long] if args.long else []):
-            results[f"{name}@{budget}"] = {"cell": name, **measure(cell, args.seeds, budget)}
+            results[f"{name}@{budget}"] = {"cell": name, "machine": machine(), **measure(cell, args.seeds, budget)}
             print(row(name, cell, results[f"{name}@{budget}"]), flush=True)
             write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})  # after each cell: a stopped run keeps them
     plot(results)
     rows = [row(m["cell"], CELLS[m["cell"]], m) for m in results.values() if m["cell"] in CELLS] + rejax_rows()
     print(table(["env", "algorithm", "env steps", "seeds", "final greedy return, IQM [95%]", "seeds reaching the threshold",
-                 "KM median env steps to it", "KM median s to it", "published", "source"], rows))
+                 "KM median env steps to it", "KM median s to it", "published", "source", "ran on"], rows))
 
 
 if __name__ == "__main__":
