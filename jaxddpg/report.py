@@ -367,6 +367,8 @@ def plot_curve_panels(path: Path, panels: dict[str, tuple[float | None, dict[str
     """One panel per title: each label's curves (x (points,), ys (runs, points)) as the median
     and IQR band over runs, and the panel's threshold (None: none) dashed."""
     plt = _pyplot()
+    from matplotlib.ticker import EngFormatter
+
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.8), squeeze=False)
     for ax, (title, (threshold, curves)) in zip(axes[0], panels.items()):
         for label, (x, ys) in curves.items():
@@ -376,6 +378,7 @@ def plot_curve_panels(path: Path, panels: dict[str, tuple[float | None, dict[str
         if threshold is not None:
             ax.axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g}")
         ax.set(title=title, xlabel=xlabel, ylabel=ylabel)
+        ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 50k, not 50000: long budgets' ticks overlap
         ax.legend(fontsize=7)
     _save(fig, path)
 
