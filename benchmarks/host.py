@@ -23,6 +23,19 @@ def cpu() -> str:
 def isa() -> str:
     """The widest vector ISA XLA:CPU compiles for here: the CPU's (AVX-512, AVX2, ...), or the
     lower one that ``XLA_FLAGS=--xla_cpu_max_isa=...`` asks for."""
+    own, asked = _isas()
+    return f"{own}, XLA limited to {asked}" if asked else own
+
+
+def compiled_for() -> str:
+    """The ISA XLA compiles for, as a file-name word: the cap in XLA_FLAGS, else the CPU's
+    (avx512, avx2, ...)."""
+    own, asked = _isas()
+    return (asked or own).lower().replace("-", "")
+
+
+def _isas() -> tuple[str, str | None]:
+    """(the CPU's widest vector ISA, the cap XLA_FLAGS asks for or None)."""
     try:
         flags = set(next(line for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("flags")).split())
     except (OSError, StopIteration):
@@ -30,7 +43,7 @@ def isa() -> str:
     own = next((name for flag, name in (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX"), ("sse4_2", "SSE4.2"))
                 if flag in flags), platform.machine())
     asked = next((f.split("=", 1)[1] for f in os.environ.get("XLA_FLAGS", "").split() if f.startswith("--xla_cpu_max_isa=")), None)
-    return f"{own}, XLA limited to {asked}" if asked else own
+    return own, asked
 
 
 def describe() -> dict:

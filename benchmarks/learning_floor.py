@@ -129,8 +129,7 @@ def main() -> None:
                      f"{rule_fails(low):.3f}",
                      ", ".join(str(args.first_seed + i) for i, ok in enumerate(passed) if not ok) or "-"])
         print(rows[-1], flush=True)
-    compiled_for = isa.group(1).lower() if isa else host.isa().lower().replace("-", "")  # each ISA is its own trajectories
-    name = (f"learning_floor-{compiled_for}" + (f"-{args.total_steps}" if args.total_steps else "")
+    name = (f"learning_floor-{host.compiled_for()}" + (f"-{args.total_steps}" if args.total_steps else "")
             + "".join(f"-{k}={v}" for k, v in changes.items()))
     earlier = (read(name) or {}).get("algorithms", {})  # the algorithms this run did not measure are kept
     write(name, {"seeds": args.seeds, "first_seed": args.first_seed, "rule": f"{NEEDED} of {SEEDS}", "set": changes,

@@ -106,10 +106,10 @@ def _beside_brax_sac(env: str, settings: str = "", **config) -> Cell:
 
 CELLS |= {f"{env}-sac": _beside_brax_sac(env, total_steps=steps) for env, steps in _BRAX}
 _CHUNK = _BRAX_LAYOUT["num_envs"] * EVALUATIONS
-CELLS |= {f"{env}-sac-32envs": _beside_brax_sac(env, total_steps=-(-steps // _CHUNK) * EVALUATIONS, **_BRAX_LAYOUT)
-          for env, steps in _BRAX}  # the budget rounded up to whole chunks of 32 envs
-CELLS |= {f"{env}-sac-brax": _beside_brax_sac(env, "sac.train's rates", total_steps=-(-steps // _CHUNK) * EVALUATIONS,
-                                              **_BRAX_LAYOUT, **_BRAX_RATES) for env, steps in _BRAX}
+for env, steps in _BRAX:  # the budget rounded up to whole chunks of 32 envs
+    _in_layout = dict(total_steps=-(-steps // _CHUNK) * EVALUATIONS, **_BRAX_LAYOUT)
+    CELLS[f"{env}-sac-32envs"] = _beside_brax_sac(env, **_in_layout)
+    CELLS[f"{env}-sac-brax"] = _beside_brax_sac(env, "sac.train's rates", **_in_layout, **_BRAX_RATES)
 
 
 def _reaching(final: list[float], first: list[tuple[int, float] | None], total_steps: int, wall: list[float]) -> dict:
