@@ -1,5 +1,6 @@
 """Seconds to solve Tennis against envs per seed, updates per env step and batch size: the
-search behind ``--preset fast``.
+search behind ``--preset fast``, at shared DDPG's 0.1 rates, tau and noise (``config.DDPG_0_1``),
+as the preset keeps.
 
 Each point trains --seeds seeds from --first-seed (one run per core at a time, as ``benchmarks.time_to_solve``)
 until solved or --total-steps vector steps, and reports the solve rate, the median and IQR
@@ -28,6 +29,7 @@ import numpy as np  # noqa: E402
 from benchmarks.common import count, machine, read, seed_number, table, write  # noqa: E402
 from benchmarks.time_to_solve import measure  # noqa: E402
 from jaxddpg import Config  # noqa: E402
+from jaxddpg.config import DDPG_0_1  # noqa: E402
 from jaxddpg.stats import censored_quantiles  # noqa: E402
 
 POINTS = ("1x1x1x512", "4x1x1x512", "8x1x1x512", "16x1x1x512", "16x2x1x512", "32x2x1x512", "16x1x1x256", "8x1x1x256",
@@ -61,7 +63,7 @@ def main() -> None:
     args = parser.parse_args()
     rows, results = [], []
     for p in args.points:
-        config = Config(total_steps=args.total_steps, chunk_steps=1_000, eval_episodes=0, **p)
+        config = Config(**DDPG_0_1, total_steps=args.total_steps, chunk_steps=1_000, eval_episodes=0, **p)
         records, _, summary = measure(config, args.seeds, jax.device_count(), 10**9, args.first_seed)
         train_s = [None if r["seconds_to_solve"] is None else r["seconds_to_solve"] - r["compile_seconds"] for r in records]
         secs = censored_quantiles(train_s)

@@ -97,7 +97,7 @@ def main() -> None:
     set_up_process()
     compile_cache.enable()
     from benchmarks import host
-    from benchmarks.common import count, read, seed_number, table, write
+    from benchmarks.common import count, machine, read, seed_number, table, write
     from jaxddpg import AGENTS
     from jaxddpg.grid import parse_grid
 
@@ -120,7 +120,8 @@ def main() -> None:
         k = sum(passed)
         low, high = clopper_pearson(k, args.seeds)
         steps = config(name, args.total_steps).total_steps
-        results[name] = {"total_steps": steps, "check_every": CHECK_EVERY, "learned": passed, "learned_at": when, "count": k,
+        results[name] = {"machine": machine() | {"max_isa": isa.group(1) if isa else None},
+                         "total_steps": steps, "check_every": CHECK_EVERY, "learned": passed, "learned_at": when, "count": k,
                          "interval": [low, high],
                          "rule_fails_at_low": rule_fails(low), "rule_fails_at_rate": rule_fails(k / args.seeds)}
         at = [w for w in when if w is not None]
@@ -131,7 +132,7 @@ def main() -> None:
         print(rows[-1], flush=True)
     name = (f"learning_floor-{host.compiled_for()}" + (f"-{args.total_steps}" if args.total_steps else "")
             + "".join(f"-{k}={v}" for k, v in changes.items()))
-    earlier = (read(name) or {}).get("algorithms", {})  # the algorithms this run did not measure are kept
+    earlier = (read(name) or {}).get("algorithms", {})  # the algorithms this run did not measure are kept, with their machine
     write(name, {"seeds": args.seeds, "first_seed": args.first_seed, "rule": f"{NEEDED} of {SEEDS}", "set": changes,
                  "max_isa": isa.group(1) if isa else None, "algorithms": earlier | results})
     print(table(["algorithm", "env steps", "seeds learned", "median env steps to learn", "95% interval",

@@ -3,7 +3,8 @@ each spending --runs x --budget env steps, --repeats times; then TPE and PBT sta
 write-up's collapsing set (--rescue).
 
 Each method searches --space (default lr_actor, lr_critic and tau at their declared ranges)
-of the default config, and all train --runs runs at once (one compiled program each):
+of shared DDPG's 0.1 defaults (``config.DDPG_0_1``, the published table's), and all train
+--runs runs at once (one compiled program each):
 
 - grid: the full grid of --runs points (each field at evenly spaced values on its scale),
   one seed each, every run its whole budget;
@@ -53,7 +54,7 @@ import optuna  # noqa: E402
 
 from benchmarks.common import RESULTS, count, table, write  # noqa: E402
 from jaxddpg import optuna_search, pbt, space  # noqa: E402
-from jaxddpg.config import WRITEUP_HYPERPARAMETERS, Config  # noqa: E402
+from jaxddpg.config import DDPG_0_1, WRITEUP_HYPERPARAMETERS, Config  # noqa: E402
 from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
@@ -171,7 +172,7 @@ def main() -> None:
     if args.compute not in (None, args.runs) and (args.rescue or {"grid", "pbt", "pbt-donor"} & set(args.methods)):
         ap.error(f"--compute {args.compute}: grid, pbt and --rescue spend --runs budgets; give --methods random tpe")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    config = Config(total_steps=args.budget, chunk_steps=args.chunk_steps)
+    config = Config(**DDPG_0_1, total_steps=args.budget, chunk_steps=args.chunk_steps)
     dims = space.parse(args.space, config)
     rows = []
     for repeat in range(args.repeats):

@@ -1,4 +1,4 @@
-"""Why the write-up's hyperparameters fail here and the defaults solve: one factor at a time.
+"""Why the write-up's hyperparameters fail here and the defaults (0.1's) solve: one factor at a time.
 
 Rows, each on the same seeds (0..--seeds-1) and budget:
 - the walk: the write-up's full set (``WRITEUP_HYPERPARAMETERS``), then one factor at a time
@@ -34,13 +34,14 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks.common import count, RESULTS, table, write  # noqa: E402
-from jaxddpg.config import WRITEUP_HYPERPARAMETERS as W, Config  # noqa: E402
+from jaxddpg.config import DDPG_0_1, WRITEUP_HYPERPARAMETERS as W, Config  # noqa: E402
 from jaxddpg.grid import TRACED, Group, runs_of  # noqa: E402
 from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg import report  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 
-D = Config()
+D = Config(**DDPG_0_1)
+"""The defaults the walk ends at: shared DDPG's up to 0.1, those of the published table."""
 NOISE = ("ou_sigma", "noise_decay", "noise_min")
 FACTORS = {"weight decay": ("weight_decay",), "tau": ("tau",), "lr actor": ("lr_actor",), "noise": NOISE,
            "warm-up": ("learning_starts",)}

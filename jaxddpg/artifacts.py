@@ -19,7 +19,7 @@ import numpy as np
 from flax import serialization
 
 from envs.registry import Task
-from jaxddpg.config import Config
+from jaxddpg.config import AlgorithmDefault, Config
 from jaxddpg.episodes import moving_average
 
 RESULTS = "results.json"
@@ -105,8 +105,10 @@ def prepare_out(out: Path, force: bool):
     return held
 
 
-def config_dict(c: Config) -> dict:
-    d = dataclasses.asdict(c)
+def config_dict(c: Config, set_only: bool = False) -> dict:
+    """``c``'s fields as JSON values. set_only: less those left at their algorithm's default
+    (``config.AlgorithmDefault``): a base that gives each algorithm of a grid its own."""
+    d = {k: v for k, v in dataclasses.asdict(c).items() if not (set_only and isinstance(v, AlgorithmDefault))}
     d["hidden"] = list(c.hidden)
     return d
 

@@ -25,12 +25,27 @@ TARGETED = tuple(a for a in AGENTS if a not in TARGETLESS)
 """The algorithms with target networks, which tau moves."""
 
 
+ALGORITHM_DEFAULTS = {
+    "ddpg": {"lr_actor": 7e-4, "lr_critic": 1.8e-3, "tau": 0.07, "ou_sigma": 0.11, "noise_decay": 0.9996},
+}
+"""Per algorithm, the traced fields whose default is its own rather than the field's: shared
+DDPG's were chosen by an Optuna study and confirmed on held-out seeds (``benchmarks/defaults.py``,
+docs/results.md); ``PRESETS["ddpg-0.1"]`` keeps the ones before."""
+
+
+class AlgorithmDefault(float):
+    """A traced field's value that nobody set: ``Config`` makes it its algorithm's default
+    (``ALGORITHM_DEFAULTS``, else the field's), anew whenever the algorithm changes, so
+    ``Config().replace(algorithm="td3")`` has td3's defaults and not ddpg's."""
+
+
 def traced(default: float, space: tuple[float, float, str] | None = None, **read_with: tuple[str, ...]):
     """A hyperparameter that changes no array shape: a traced scalar of the compiled program, so
     a sweep's values of it share one compile. space: (low, high, "log" or "linear"), the range
     a search draws it from (``jaxddpg.space``; None: a search needs one given). ``read_with``:
     the settings under which a run reads it, as field=values (``algorithm=("td3",)``; none:
     every run)."""
+    default = AlgorithmDefault(default) if isinstance(default, float) else default
     return field(default=default, metadata={"traced": True, "read_with": read_with, "space": space})
 
 
@@ -44,12 +59,13 @@ class Config:
     """One training: an algorithm (``jaxddpg.agents``) on a multi-agent env (``envs.registry``).
 
     The default is shared DDPG on Tennis: one actor-critic drives both rackets. Defaults keep
-    the write-up's batch 512, buffer 1e6, gamma 0.99, lr critic 1e-3, OU theta 0.15, 64-64
-    networks with batch norm and one update per env step. They change what kept runs here from
-    solving (docs/results.md; ``WRITEUP_HYPERPARAMETERS`` has the write-up's): no L2 weight
-    decay (its 1e-4 collapsed most runs), OU noise decaying from sigma 0.3 by 0.9999 per env
-    step to a floor of 5% (constant noise capped the average near 0.2), tau 2e-2 and lr actor
-    1e-3, and 1000 uniform-random warm-up steps.
+    the write-up's batch 512, buffer 1e6, gamma 0.99, OU theta 0.15, 64-64 networks with batch
+    norm and one update per env step. They change what kept runs here from solving
+    (docs/results.md; ``WRITEUP_HYPERPARAMETERS`` has the write-up's): no L2 weight decay (its
+    1e-4 collapsed most runs), OU noise decaying by a factor per env step to a floor of 5%
+    (constant noise capped the average near 0.2), a larger tau, and 1000 uniform-random
+    warm-up steps. Shared DDPG's rates, tau and noise are its own (``ALGORITHM_DEFAULTS``),
+    chosen by a search; the other algorithms keep the fields' defaults.
 
     Fields made with ``traced(...)`` are traced scalars (``Config.hyper()``): a sweep over
     them shares one compiled program. Every other field changes a shape or the program.
@@ -169,6 +185,10 @@ class Config:
     None: the env's own rule (Tennis: max)."""
 
     def __post_init__(self):
+        own = ALGORITHM_DEFAULTS.get(self.algorithm, {})
+        for name in _DEFAULTED:
+            if isinstance(getattr(self, name), AlgorithmDefault):
+                object.__setattr__(self, name, AlgorithmDefault(own.get(name, _FIELDS[name].default)))
         validate(self)
 
     def replace(self, **changes) -> "Config":
@@ -246,18 +266,24 @@ def hyper_type(algorithm: str) -> type:
     return namedtuple(f"Hyper_{algorithm.replace('-', '_')}", traced_fields(algorithm))
 
 
-WRITEUP_HYPERPARAMETERS = {"lr_actor": 5e-4, "tau": 1e-3, "ou_sigma": 0.2, "weight_decay": 1e-4, "noise_decay": 1.0,
-                           "noise_min": 0.0, "learning_starts": 256}
+WRITEUP_HYPERPARAMETERS = {"lr_actor": 5e-4, "lr_critic": 1e-3, "tau": 1e-3, "ou_sigma": 0.2, "weight_decay": 1e-4,
+                           "noise_decay": 1.0, "noise_min": 0.0, "learning_starts": 256}
 """The write-up's values where the defaults differ: ``Config(**WRITEUP_HYPERPARAMETERS)``.
 It learned once the buffer held one batch (512 transitions: 256 env steps)."""
 
-FAST = {"num_envs": 16, "batch_size": 384, "chunk_steps": 1_000}
-"""``--preset fast``: the fastest wall-clock to solve found on 2 CPU cores
+
+DDPG_0_1 = {"lr_actor": 1e-3, "lr_critic": 1e-3, "tau": 2e-2, "ou_sigma": 0.3, "noise_decay": 0.9999}
+"""``--preset ddpg-0.1``: shared DDPG's defaults up to jaxddpg 0.1, which the tables of
+docs/results.md dated before 2026-12-24 ran at (the other algorithms' defaults are unchanged)."""
+
+FAST = {**DDPG_0_1, "num_envs": 16, "batch_size": 384, "chunk_steps": 1_000}
+"""``--preset fast`` (shared DDPG): the fastest wall-clock to solve found on 2 CPU cores
 (``benchmarks.fast_frontier``): many envs per seed, episodes finishing in parallel, a batch
 of 384 (each update ~1.3x cheaper than 512, for about as many updates to solve), and short
-chunks so a run stops soon after it solves."""
+chunks so a run stops soon after it solves. It keeps 0.1's rates, tau and noise: in this
+layout the searched defaults took fewer episodes to solve but longer (docs/results.md)."""
 
-PRESETS = {"fast": FAST}
+PRESETS = {"fast": FAST, "ddpg-0.1": DDPG_0_1}
 """Named Config overrides for ``python -m jaxddpg.train --preset NAME`` (flags given beside
 it still win)."""
 
@@ -364,8 +390,10 @@ def validate(c: Config) -> None:
     if c.buffer_size // agents < c.num_envs:
         _fail("buffer_size", c.buffer_size, f"cannot hold one env step of {c.num_envs} envs x {agents} agents")
     for f in dataclasses.fields(c):
-        if getattr(c, f.name) != f.default and f.metadata.get("read_with") and unread(c, f.name):
+        v = getattr(c, f.name)
+        if v != f.default and not isinstance(v, AlgorithmDefault) and f.metadata.get("read_with") and unread(c, f.name):
             _fail(f.name, getattr(c, f.name), unread(c, f.name))
 
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Config)}
+_DEFAULTED = tuple(name for name, f in _FIELDS.items() if isinstance(f.default, AlgorithmDefault))

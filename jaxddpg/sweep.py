@@ -31,7 +31,7 @@ from jax.experimental import multihost_utils
 from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.agents import AGENTS
-from jaxddpg.config import FAST, WRITEUP_HYPERPARAMETERS, Config, check_count, check_read, check_seconds
+from jaxddpg.config import DDPG_0_1, FAST, WRITEUP_HYPERPARAMETERS, Config, check_count, check_read, check_seconds
 from jaxddpg.devices import set_up_process, unroll_threefry_on_cpu
 from jaxddpg.loop import task_of
 from jaxddpg.grid import Group, expand, grid_key, parse_grid, runs_of
@@ -62,6 +62,9 @@ PRESETS = {
                               4, 100_000, grid=("hidden=16x16,32x32,64x64,128x128,256x256",)),
     "fast": Preset("the fast preset (jaxddpg.config.FAST: many envs per seed) on 8 seeds, each stopping once solved",
                    8, 60_000, base=FAST, stop_when_solved=True),
+    "ddpg-0.1": Preset("shared DDPG's defaults up to 0.1 (jaxddpg.config.DDPG_0_1) on 32 seeds, each stopping once "
+                           "solved, at most 150k env steps (docs/results.md, the 32-seed table)", 32, 150_000,
+                           base=DDPG_0_1, stop_when_solved=True),
     "algorithms": Preset("every algorithm on 8 seeds with one budget (docs/results.md, the comparison)", 8, 100_000,
                          grid=("algorithm=" + ",".join(AGENTS),)),
     "study": Preset("algorithm x replay (uniform, prioritized) on 16 seeds, each the full 100k env steps (the README's "
@@ -74,7 +77,7 @@ PRESETS = {
 class Args:
     """Sweep a grid of settings (algorithms, envs, hyperparameters) x seeds."""
 
-    preset: Literal["quick", "fast", "writeup-figure2", "writeup-figure1", "algorithms", "study"] | None = None
+    preset: Literal["quick", "fast", "writeup-figure2", "writeup-figure1", "ddpg-0.1", "algorithms", "study"] | None = None
     """A named sweep (its grid, seeds and budget; --grid, --seeds and --total-steps override)."""
     grid: tyro.conf.UseAppendAction[tuple[str, ...]] = ()
     """key=v1,v2,... over any config field (repeatable); hidden widths as 64x64."""
@@ -188,7 +191,7 @@ def _spec(args: Args) -> dict:
     by_key = {grid_key(item): item for item in list(preset.grid if preset else ()) + list(args.grid)}
     grid = parse_grid(list(by_key.values()), base)
     seeds = args.seeds if args.seeds is not None else (preset.seeds if preset else 4)
-    return {"preset": args.preset, "base": artifacts.config_dict(base), "grid": {k: [list(v) if isinstance(v, tuple) else v for v in vs] for k, vs in grid.items()},
+    return {"preset": args.preset, "base": artifacts.config_dict(base, set_only=True), "grid": {k: [list(v) if isinstance(v, tuple) else v for v in vs] for k, vs in grid.items()},
             "seeds": seeds, "stop_when_solved": args.stop_when_solved or bool(preset and preset.stop_when_solved)}
 
 

@@ -37,9 +37,10 @@ class Args:
     """Train an algorithm (default: shared DDPG) on a multi-agent env (default: Tennis)."""
 
     config: Config = Config()
-    preset: Literal["fast"] | None = None
+    preset: Literal["fast", "ddpg-0.1"] | None = None
     """Start from a named config (jaxddpg.config.PRESETS; fast: many envs per seed, the
-    shortest wall-clock to solve); other flags override its values."""
+    shortest wall-clock to solve; ddpg-0.1: shared DDPG's defaults up to 0.1); other flags
+    override its values."""
     seed: int = 0
     """Random seed of the run (network init, serves, noise, replay sampling)."""
     out: Path | None = None

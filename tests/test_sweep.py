@@ -166,4 +166,18 @@ def test_the_quick_preset_is_the_fast_config_stopping_once_solved():
 
     spec = _spec(Args(preset="quick"))
     assert spec["seeds"] == 4 and spec["stop_when_solved"] and spec["grid"] == {}
-    assert spec["base"] == config_dict(Config(**FAST).replace(total_steps=60_000))
+    assert spec["base"] == config_dict(Config(**FAST).replace(total_steps=60_000), set_only=True)
+
+
+def test_a_grid_over_algorithms_gives_each_its_own_defaults_through_the_saved_spec():
+    """sweep.json keeps only the fields someone set, so a resumed grid over algorithms
+    rebuilds each algorithm at its own defaults, not the first one's."""
+    import json
+
+    from jaxddpg.sweep import _groups, _spec
+
+    spec = json.loads(json.dumps(_spec(Args(grid=("algorithm=ddpg,td3,sac", "lr_critic=5e-4"), total_steps=2000))))
+    configs = {g.config.algorithm: g.config.replace(**setting) for g in _groups(spec) for setting in g.settings}
+    for name, c in configs.items():
+        assert c == Config(algorithm=name, total_steps=2000, lr_critic=5e-4)
+    assert configs["ddpg"].tau != configs["td3"].tau

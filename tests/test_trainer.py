@@ -196,6 +196,23 @@ def test_a_config_for_another_algorithm_resets_only_what_that_algorithm_does_not
     assert base.for_algorithm("crossq") == Config(algorithm="crossq", lr_critic=3e-4, policy_delay=4)
 
 
+def test_each_algorithm_starts_from_its_own_defaults_and_a_set_value_stays():
+    """Shared DDPG's searched defaults are its own: another algorithm, reached by any route,
+    has the fields' defaults, while a value someone set survives the change of algorithm."""
+    import dataclasses
+
+    from jaxddpg.config import ALGORITHM_DEFAULTS, DDPG_0_1
+
+    own = ALGORITHM_DEFAULTS["ddpg"]
+    fields = {f.name: f.default for f in dataclasses.fields(Config)}
+    assert {k: getattr(Config(), k) for k in own} == own and all(own[k] != fields[k] for k in own)
+    for td3 in (Config(algorithm="td3"), Config().replace(algorithm="td3"), Config().for_algorithm("td3")):
+        assert {k: getattr(td3, k) for k in own} == {k: fields[k] for k in own}
+    assert Config(tau=0.05).replace(algorithm="td3").tau == 0.05 and Config(tau=0.05).replace(algorithm="ddpg").tau == 0.05
+    assert Config().replace(algorithm="td3").replace(algorithm="ddpg") == Config()
+    assert {k: getattr(Config(**DDPG_0_1), k) for k in own} == DDPG_0_1 and set(DDPG_0_1) == set(own)
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--policy-delay", "None"], "--policy-delay sets policy_delay, which is read with algorithm=td3/crossq only, not with algorithm=ddpg"),
     (["--algorithm", "crossq", "--norm", "batch"], "--norm sets norm, which is read with algorithm=.* only, not with algorithm=crossq"),
