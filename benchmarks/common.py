@@ -94,3 +94,21 @@ def final_greedy_scores(c, carry, seeds: int, games: int) -> list:
     play = jax.jit(lambda actor, keys: greedy.play(env, task, lambda obs: agent.policy(actor, obs), keys, greedy_start(c, env))[0])
     keys = jax.random.split(jax.random.PRNGKey(10_000), games)
     return [np.asarray(play(actor, keys)) for actor in final_actors(c, carry, seeds)]
+
+
+def run_points(c, seeds: list[int], points: list[dict], stop_when_solved: bool) -> tuple[list[dict], list[list[float]], float]:
+    """Run i trains ``c`` with ``points[i]``'s traced values from ``PRNGKey(seeds[i])``, all as
+    one run set: each run's ``episodes.summarise`` record and greedy scores, and the set's seconds."""
+    import numpy as np
+
+    from jaxddpg import space
+    from jaxddpg.loop import task_of
+    from jaxddpg.runner import run
+
+    keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for s in seeds])
+    start = time.perf_counter()
+    result = run(c, keys, space.hyper_of(c, points), stop_when_solved=stop_when_solved, progress=False)
+    seconds = time.perf_counter() - start
+    task = task_of(c)
+    return ([result.summary_of(i, task)[0] for i in range(len(seeds))], [result.greedy_score[i].tolist() for i in range(len(seeds))],
+            seconds)

@@ -33,17 +33,14 @@ from jaxddpg.devices import set_up_process
 set_up_process()
 compile_cache.enable()
 
-import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import optuna  # noqa: E402
 
-from benchmarks.common import count, table, write  # noqa: E402
+from benchmarks.common import count, run_points, table, write  # noqa: E402
 from benchmarks.host import compiled_for  # noqa: E402
 from jaxddpg import optuna_search, space  # noqa: E402
 from jaxddpg.agents import AGENTS  # noqa: E402
 from jaxddpg.config import Config  # noqa: E402
-from jaxddpg.loop import task_of  # noqa: E402
-from jaxddpg.runner import run  # noqa: E402
 from jaxddpg.stats import kaplan_meier  # noqa: E402
 
 HELD_OUT = 10_000
@@ -85,15 +82,11 @@ def candidates(trials: list[dict], dims, k: int) -> dict[str, dict]:
 def confirm(config: Config, settings: dict[str, dict], seeds: int) -> tuple[list[dict], float]:
     """Each setting on ``seeds`` held-out seeds to the config's budget, stopping once solved, as one run set."""
     names = list(settings)
-    points = [settings[n] for n in names for _ in range(seeds)]
-    keys = np.stack([np.asarray(jax.random.PRNGKey(HELD_OUT + j)) for _ in names for j in range(seeds)])
-    start = time.perf_counter()
-    result = run(config, keys, space.hyper_of(config, points), stop_when_solved=True, progress=False)
-    seconds = time.perf_counter() - start
-    task = task_of(config)
+    summaries, _, seconds = run_points(config, [HELD_OUT + j for _ in names for j in range(seeds)],
+                                       [settings[n] for n in names for _ in range(seeds)], True)
     rows = []
     for n, name in enumerate(names):
-        runs = [result.summary_of(n * seeds + j, task)[0] for j in range(seeds)]
+        runs = summaries[n * seeds:(n + 1) * seeds]
         episodes = [r["solved_episode"] if r["solved_episode"] is not None else r["episodes"] for r in runs]
         solved = [r["solved_episode"] is not None for r in runs]
         km = kaplan_meier(episodes, solved)

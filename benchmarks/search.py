@@ -48,15 +48,12 @@ from jaxddpg.devices import set_up_process
 set_up_process()
 compile_cache.enable()
 
-import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import optuna  # noqa: E402
 
-from benchmarks.common import RESULTS, count, table, write  # noqa: E402
+from benchmarks.common import RESULTS, count, run_points, table, write  # noqa: E402
 from jaxddpg import optuna_search, pbt, space  # noqa: E402
 from jaxddpg.config import DDPG_0_1, WRITEUP_HYPERPARAMETERS, Config  # noqa: E402
-from jaxddpg.loop import task_of  # noqa: E402
-from jaxddpg.runner import run  # noqa: E402
 
 METHODS = ("grid", "random", "tpe", "pbt", "pbt-donor")
 RESCUE_SPACE = ("weight_decay=1e-6:1e-3:log", "tau=3e-4:3e-2:log", "ou_sigma=0.1:0.4:log")
@@ -94,17 +91,9 @@ def grid_points(dims: dict[str, space.Dimension], runs: int) -> list[dict]:
 
 def grid(config: Config, dims, runs: int, repeat: int) -> tuple[list[dict], float]:
     points = grid_points(dims, runs)
-    keys = np.stack([np.asarray(jax.random.PRNGKey(1000 * repeat + i)) for i in range(len(points))])
-    start = time.perf_counter()
-    result = run(config, keys, space.hyper_of(config, points), stop_when_solved=False, progress=False)
-    seconds = time.perf_counter() - start
-    task = task_of(config)
-    out = []
-    for i, values in enumerate(points):
-        s = result.summary_of(i, task)[0]
-        out.append({"env_steps": s["env_steps"], "solved": s["solved_episode"] is not None,
-                    "seconds_to_solve": s["seconds_to_solve"], "greedy": result.greedy_score[i].tolist(), "values": values})
-    return out, seconds
+    summaries, greedy, seconds = run_points(config, [1000 * repeat + i for i in range(len(points))], points, False)
+    return [{"env_steps": s["env_steps"], "solved": s["solved_episode"] is not None, "seconds_to_solve": s["seconds_to_solve"],
+             "greedy": g, "values": values} for s, g, values in zip(summaries, greedy, points)], seconds
 
 
 def optuna_method(config: Config, dims, runs: int, repeat: int, sampler: str, pruner: str, first: dict | None = None,
