@@ -397,3 +397,16 @@ def validate(c: Config) -> None:
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Config)}
 _DEFAULTED = tuple(name for name, f in _FIELDS.items() if isinstance(f.default, AlgorithmDefault))
+
+
+def _check_algorithm_defaults() -> None:
+    """An ALGORITHM_DEFAULTS entry that its algorithm never reads is a typo: refused at import."""
+    for name, values in ALGORITHM_DEFAULTS.items():
+        if name not in AGENTS:
+            raise ValueError(f"ALGORITHM_DEFAULTS[{name!r}]: unknown algorithm; expected one of {tuple(AGENTS)}")
+        bad = sorted(set(values) - (set(traced_fields(name)) & set(_DEFAULTED)))
+        if bad:
+            raise ValueError(f"ALGORITHM_DEFAULTS[{name!r}]: {bad} are not float traced fields that {name} reads")
+
+
+_check_algorithm_defaults()

@@ -63,8 +63,8 @@ PRESETS = {
     "fast": Preset("the fast preset (jaxddpg.config.FAST: many envs per seed) on 8 seeds, each stopping once solved",
                    8, 60_000, base=FAST, stop_when_solved=True),
     "ddpg-0.1": Preset("shared DDPG's defaults up to 0.1 (jaxddpg.config.DDPG_0_1) on 32 seeds, each stopping once "
-                           "solved, at most 150k env steps (docs/results.md, the 32-seed table)", 32, 150_000,
-                           base=DDPG_0_1, stop_when_solved=True),
+                       "solved, at most 150k env steps (docs/results.md, the 32-seed table)", 32, 150_000,
+                       base=DDPG_0_1, stop_when_solved=True),
     "algorithms": Preset("every algorithm on 8 seeds with one budget (docs/results.md, the comparison)", 8, 100_000,
                          grid=("algorithm=" + ",".join(AGENTS),)),
     "study": Preset("algorithm x replay (uniform, prioritized) on 16 seeds, each the full 100k env steps (the README's "

@@ -213,6 +213,17 @@ def test_each_algorithm_starts_from_its_own_defaults_and_a_set_value_stays():
     assert {k: getattr(Config(**DDPG_0_1), k) for k in own} == DDPG_0_1 and set(DDPG_0_1) == set(own)
 
 
+@pytest.mark.parametrize("table, message", [({"sac": {"ou_sigma": 0.1}}, r"\['ou_sigma'\] are not float traced fields that sac reads"),
+                                            ({"ddpg": {"batch_size": 256}}, r"\['batch_size'\] are not"),
+                                            ({"dqn": {}}, "'dqn'.*unknown algorithm")])
+def test_an_algorithm_default_its_algorithm_never_reads_is_refused(table, message, monkeypatch):
+    from jaxddpg import config
+
+    monkeypatch.setattr(config, "ALGORITHM_DEFAULTS", table)
+    with pytest.raises(ValueError, match=message):
+        config._check_algorithm_defaults()
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--policy-delay", "None"], "--policy-delay sets policy_delay, which is read with algorithm=td3/crossq only, not with algorithm=ddpg"),
     (["--algorithm", "crossq", "--norm", "batch"], "--norm sets norm, which is read with algorithm=.* only, not with algorithm=crossq"),
