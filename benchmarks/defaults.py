@@ -22,10 +22,6 @@ benchmarks/results/<--name>.json (default defaults_search-<algorithm>-<isa>) and
 from __future__ import annotations
 
 import argparse
-import shutil
-import tempfile
-import time
-from pathlib import Path
 
 from jaxddpg import compile_cache
 from jaxddpg.devices import set_up_process
@@ -38,7 +34,8 @@ import optuna  # noqa: E402
 
 from benchmarks.common import count, run_points, table, write  # noqa: E402
 from benchmarks.host import compiled_for  # noqa: E402
-from jaxddpg import optuna_search, space  # noqa: E402
+from benchmarks.search import optuna_method  # noqa: E402
+from jaxddpg import space  # noqa: E402
 from jaxddpg.agents import AGENTS  # noqa: E402
 from jaxddpg.config import Config  # noqa: E402
 from jaxddpg.stats import kaplan_meier  # noqa: E402
@@ -50,31 +47,14 @@ SPACE = ("lr_actor=1e-4:1e-2:log", "lr_critic=1e-4:1e-2:log", "tau=3e-3:0.1:log"
 """The default search: the rates, tau and the noise's scale and decay, a decade or so round the defaults."""
 
 
-def search(config: Config, dims, batch: int, budgets: int, seed: int) -> tuple[list[dict], float]:
-    """The study's told trials, each {"number", "value", "solve_step", "env_steps", "params"}, and its seconds."""
-    study = optuna_search.Study(config, dims, trials=100_000, batch=batch, sampler="tpe", pruner="median",
-                                sampler_seed=seed, compute=budgets * config.total_steps)
-    folder = Path(tempfile.mkdtemp(prefix="defaults-search-"))
-    try:
-        start = time.perf_counter()
-        s = optuna_search.search(study, folder, progress=False)
-        seconds = time.perf_counter() - start
-        trials = [{"number": t.number, "state": t.state.name, "value": t.value, "solve_step": t.user_attrs.get("solve_step"),
-                   "env_steps": t.user_attrs["env_steps"], "params": t.params}
-                  for t in s.get_trials() if "env_steps" in t.user_attrs]
-    finally:
-        shutil.rmtree(folder)
-    return trials, seconds
-
-
 def candidates(trials: list[dict], dims, k: int) -> dict[str, dict]:
     """The ``k`` trials that solved soonest, by name, and their consensus over the top ``2k``."""
     solved = sorted((t for t in trials if t["solve_step"] is not None), key=lambda t: t["solve_step"])
-    out = {f"trial {t['number']}": dict(t["params"]) for t in solved[:k]}
+    out = {f"trial {t['number']}": dict(t["values"]) for t in solved[:k]}
     top = solved[:2 * k]
     if len(top) >= 2:
-        middle = lambda k_, d: (float(np.exp(np.median(np.log([t["params"][k_] for t in top])))) if d.log
-                                else float(np.median([t["params"][k_] for t in top])))
+        middle = lambda k_, d: (float(np.exp(np.median(np.log([t["values"][k_] for t in top])))) if d.log
+                                else float(np.median([t["values"][k_] for t in top])))
         out[f"consensus of {len(top)}"] = {k_: middle(k_, d) for k_, d in dims.items()}
     return out
 
@@ -115,9 +95,9 @@ def main() -> None:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     base = Config(algorithm=args.algorithm)
     dims = space.parse(args.space, base)
-    trials, search_s = search(base.replace(total_steps=args.budget, chunk_steps=args.chunk_steps), dims, args.batch,
-                              args.compute, args.sampler_seed)
-    print(f"search: {len(trials)} trials, {sum(t['solve_step'] is not None for t in trials)} solved, {search_s:.0f} s", flush=True)
+    trials, search_s = optuna_method(base.replace(total_steps=args.budget, chunk_steps=args.chunk_steps), dims, args.batch,
+                                     args.sampler_seed, "tpe", "median", budgets=args.compute)
+    print(f"search: {len(trials)} trials, {sum(t['solved'] for t in trials)} solved, {search_s:.0f} s", flush=True)
     settings = candidates(trials, dims, args.candidates)
     if not settings:
         ap.exit(1, "no trial solved within --budget: nothing to confirm\n")

@@ -108,7 +108,8 @@ def optuna_method(config: Config, dims, runs: int, repeat: int, sampler: str, pr
         start = time.perf_counter()
         s = optuna_search.search(study, folder, progress=False)
         seconds = time.perf_counter() - start
-        out = [{"env_steps": t.user_attrs.get("env_steps", 0), "solved": t.user_attrs.get("solve_step") is not None,
+        out = [{"number": t.number, "state": t.state.name, "solve_step": t.user_attrs.get("solve_step"),
+                "env_steps": t.user_attrs.get("env_steps", 0), "solved": t.user_attrs.get("solve_step") is not None,
                 "seconds_to_solve": t.user_attrs.get("finished_at_seconds") if t.user_attrs.get("solve_step") else None,
                 "greedy": [np.nan if g is None else g for g in t.user_attrs.get("greedy_scores", [])], "values": t.params}
                for t in s.get_trials() if "env_steps" in t.user_attrs]
