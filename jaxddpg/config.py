@@ -390,8 +390,7 @@ def validate(c: Config) -> None:
     if c.buffer_size // agents < c.num_envs:
         _fail("buffer_size", c.buffer_size, f"cannot hold one env step of {c.num_envs} envs x {agents} agents")
     for f in dataclasses.fields(c):
-        v = getattr(c, f.name)
-        if v != f.default and not isinstance(v, AlgorithmDefault) and f.metadata.get("read_with") and unread(c, f.name):
+        if getattr(c, f.name) != f.default and f.metadata.get("read_with") and unread(c, f.name):
             _fail(f.name, getattr(c, f.name), unread(c, f.name))
 
 
