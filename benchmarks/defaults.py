@@ -14,14 +14,18 @@ A single trial's time to solve is mostly its seed's luck, which is why the study
 proposes and the held-out seeds decide: the choice is the setting with the most seeds solved,
 then the lowest KM median. Its 32-seed table is ``python -m jaxddpg.sweep --seeds 32
 --total-steps 150000 --stop-when-solved`` with its values. Writes
-benchmarks/results/<--name>.json (default defaults_search-<algorithm>-<isa>) and a table.
+benchmarks/results/<--name>.json (default defaults_search-<algorithm>-<isa>) and a table. With
+--out the study stays in that folder (study.db, trials.csv), and a killed run started again
+with the same arguments resumes it; its search seconds are then the resumed part's.
 
     python -m benchmarks.defaults [--algorithm ddpg] [--space lr_actor lr_critic ...] [--budget 60000]
                                   [--batch 16] [--compute 64] [--candidates 3] [--confirm 8] [--horizon 150000]
+                                  [--out FOLDER]
 """
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from jaxddpg import compile_cache
 from jaxddpg.devices import set_up_process
@@ -91,12 +95,13 @@ def main() -> None:
     ap.add_argument("--confirm", type=count, default=8, help="held-out seeds per confirmed setting")
     ap.add_argument("--horizon", type=count, default=150_000, help="env steps a confirming run may take")
     ap.add_argument("--name", default=None, help="the results' name under benchmarks/results/")
+    ap.add_argument("--out", type=Path, default=None, help="keep the study here; run again to resume it (default: a temporary folder)")
     args = ap.parse_args()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     base = Config(algorithm=args.algorithm)
     dims = space.parse(args.space, base)
     trials, search_s = optuna_method(base.replace(total_steps=args.budget, chunk_steps=args.chunk_steps), dims, args.batch,
-                                     args.sampler_seed, "tpe", "median", budgets=args.compute)
+                                     args.sampler_seed, "tpe", "median", budgets=args.compute, out=args.out)
     print(f"search: {len(trials)} trials, {sum(t['solved'] for t in trials)} solved, {search_s:.0f} s", flush=True)
     settings = candidates(trials, dims, args.candidates)
     if not settings:
@@ -105,7 +110,7 @@ def main() -> None:
     rows, confirm_s = confirm(base.replace(total_steps=args.horizon), settings, args.confirm)
     best = min(rows, key=lambda r: (-r["solved"], r["km_median_episodes"] or np.inf))
     name = args.name or f"defaults_search-{args.algorithm}-{compiled_for()}"
-    path = write(name, {**{k: v for k, v in vars(args).items() if k != "name"}, "search_seconds": round(search_s, 1),
+    path = write(name, {**{k: v for k, v in vars(args).items() if k not in ("name", "out")}, "search_seconds": round(search_s, 1),
                         "confirm_seconds": round(confirm_s, 1), "held_out": HELD_OUT, "choice": best["setting"],
                         "confirm": rows, "trials": trials})
     print(table(["setting", "solved", "KM median episodes [95%]", "median (max) env steps to solve", "values"],

@@ -54,6 +54,7 @@ import optuna  # noqa: E402
 from benchmarks.common import RESULTS, count, run_points, table, write  # noqa: E402
 from jaxddpg import optuna_search, pbt, space  # noqa: E402
 from jaxddpg.config import DDPG_0_1, WRITEUP_HYPERPARAMETERS, Config  # noqa: E402
+from jaxddpg.sweep import prepare  # noqa: E402
 
 METHODS = ("grid", "random", "tpe", "pbt", "pbt-donor")
 RESCUE_SPACE = ("weight_decay=1e-6:1e-3:log", "tau=3e-4:3e-2:log", "ou_sigma=0.1:0.4:log")
@@ -97,25 +98,28 @@ def grid(config: Config, dims, runs: int, repeat: int) -> tuple[list[dict], floa
 
 
 def optuna_method(config: Config, dims, runs: int, repeat: int, sampler: str, pruner: str, first: dict | None = None,
-                  budgets: int | None = None):
-    """A study of ``runs`` trials at once until ``budgets`` (default ``runs``) budgets are spent."""
+                  budgets: int | None = None, out: Path | None = None):
+    """A study of ``runs`` trials at once until ``budgets`` (default ``runs``) budgets are spent,
+    kept in ``out`` (resumed when it holds the same study) or in a temporary folder."""
     study = optuna_search.Study(config, dims, trials=10_000, batch=runs, sampler=sampler, pruner=pruner,
                                 sampler_seed=repeat, compute=(budgets or runs) * config.total_steps)
-    folder = Path(tempfile.mkdtemp(prefix=f"search-{sampler}-"))
+    folder = out or Path(tempfile.mkdtemp(prefix=f"search-{sampler}-"))
     try:
-        if first is not None:  # the study's first trial: the given values
+        resumed, _held = prepare(folder, study.spec(), force=False)
+        if first is not None and not resumed:  # the study's first trial: the given values
             optuna_search.open_study(study, folder).enqueue_trial(first)
         start = time.perf_counter()
         s = optuna_search.search(study, folder, progress=False)
         seconds = time.perf_counter() - start
-        out = [{"number": t.number, "state": t.state.name, "solve_step": t.user_attrs.get("solve_step"),
-                "env_steps": t.user_attrs.get("env_steps", 0), "solved": t.user_attrs.get("solve_step") is not None,
-                "seconds_to_solve": t.user_attrs.get("finished_at_seconds") if t.user_attrs.get("solve_step") else None,
-                "greedy": [np.nan if g is None else g for g in t.user_attrs.get("greedy_scores", [])], "values": t.params}
-               for t in s.get_trials() if "env_steps" in t.user_attrs]
+        out_rows = [{"number": t.number, "state": t.state.name, "solve_step": t.user_attrs.get("solve_step"),
+                     "env_steps": t.user_attrs.get("env_steps", 0), "solved": t.user_attrs.get("solve_step") is not None,
+                     "seconds_to_solve": t.user_attrs.get("finished_at_seconds") if t.user_attrs.get("solve_step") else None,
+                     "greedy": [np.nan if g is None else g for g in t.user_attrs.get("greedy_scores", [])], "values": t.params}
+                    for t in s.get_trials() if "env_steps" in t.user_attrs]
     finally:
-        shutil.rmtree(folder)
-    return out, seconds
+        if out is None:
+            shutil.rmtree(folder)
+    return out_rows, seconds
 
 
 def pbt_method(config: Config, dims, runs: int, repeat: int, every: int, init: str = "prior", lineage: Path | None = None,

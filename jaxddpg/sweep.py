@@ -253,7 +253,7 @@ def _npz(**arrays) -> bytes:
     return buf.getvalue()
 
 
-def _prepare(out: Path, spec: dict, force: bool):
+def prepare(out: Path, spec: dict, force: bool):
     """Creates and locks ``out``; (True when it resumes the same sweep, the held lock or
     None). Another sweep's folder needs --force, and one another process holds is refused.
 
@@ -315,7 +315,7 @@ def _population(args: Args) -> list[dict]:
     pop = pbt.Population(config, space.parse(args.space, config), args.population or 8, args.pbt_every or 10_000,
                          args.pbt_fitness or "avg100", args.pbt_replay or "own", init=args.pbt_init or "prior")
     out = Path(args.out or Path("runs") / f"search-pbt-{time.strftime('%Y%m%d-%H%M%S')}")
-    resumed, _held = _prepare(out, pop.spec(), args.force)
+    resumed, _held = prepare(out, pop.spec(), args.force)
     print(f"jaxddpg.sweep --search pbt{' (resumed)' if resumed else ''}: {pop.size} members, a PBT step every "
           f"{pop.every:,} env steps, {config.total_steps:,} env steps each, over "
           f"{', '.join(f'{k} {d.text()}' for k, d in pop.space.items())} -> {out}")
@@ -337,7 +337,7 @@ def _study(args: Args) -> list[dict]:
     study = optuna_search.Study(config, space.parse(args.space, config), args.trials or 32, args.batch or 8,
                                 args.objective or "solve", args.sampler or "tpe", args.pruner or "median", compute=args.compute)
     out = Path(args.out or Path("runs") / f"search-optuna-{time.strftime('%Y%m%d-%H%M%S')}")
-    resumed, _held = _prepare(out, study.spec(), args.force)
+    resumed, _held = prepare(out, study.spec(), args.force)
     print(f"jaxddpg.sweep --search optuna{' (resumed)' if resumed else ''}: {study.trials} trials, {study.batch} at a time, "
           f"{study.config.total_steps:,} env steps each, over {', '.join(f'{k} {d.text()}' for k, d in study.space.items())} -> {out}")
     s = optuna_search.search(study, out, args.progress)
@@ -361,7 +361,7 @@ def sweep(args: Args) -> list[dict]:
         check_memory(g.config, spec["seeds"] * len(g.settings))
     name = args.preset or ("-".join(spec["grid"]) or "default")
     out = args.out or Path("runs") / f"sweep-{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    resumed, _held = _prepare(Path(out), spec, args.force)
+    resumed, _held = prepare(Path(out), spec, args.force)
     runs = sum(len(g.settings) for g in groups) * spec["seeds"]
     print(f"jaxddpg.sweep{' (resumed)' if resumed else ''}: {runs} runs in {len(groups)} compiled group(s), "
           f"{spec['base']['total_steps']:,} env steps each, on {jax.device_count()} {jax.devices()[0].platform} device(s) -> {out}")

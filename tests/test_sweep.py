@@ -111,10 +111,10 @@ def test_sweep_writes_its_outputs_and_resumes_to_the_same_results(tmp_path):
 
 
 def test_json_spec_records_the_resolved_grid(tmp_path):
-    from jaxddpg.sweep import _prepare, _spec
+    from jaxddpg.sweep import prepare, _spec
 
     out = tmp_path / "q"
-    resumed, held = _prepare(out, _spec(Args(grid=GRID + ("gamma=0.9,0.99",), seeds=1, total_steps=100)), force=False)
+    resumed, held = prepare(out, _spec(Args(grid=GRID + ("gamma=0.9,0.99",), seeds=1, total_steps=100)), force=False)
     assert not resumed
     held.close()
     spec = json.loads((out / "sweep.json").read_text())
