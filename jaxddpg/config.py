@@ -27,10 +27,11 @@ TARGETED = tuple(a for a in AGENTS if a not in TARGETLESS)
 
 ALGORITHM_DEFAULTS = {
     "ddpg": {"lr_actor": 7e-4, "lr_critic": 1.8e-3, "tau": 0.07, "ou_sigma": 0.11, "noise_decay": 0.9996},
+    "td3": {"lr_actor": 9e-4, "lr_critic": 1.4e-3, "tau": 0.07, "noise_decay": 0.9997},
 }
 """Per algorithm, the traced fields whose default is its own rather than the field's: shared
-DDPG's were chosen by an Optuna study and confirmed on held-out seeds (``benchmarks/defaults.py``,
-docs/results.md); ``PRESETS["ddpg-0.1"]`` keeps the ones before."""
+DDPG's and TD3's were chosen by an Optuna study and confirmed on held-out seeds
+(``benchmarks/defaults.py``, docs/results.md); ``PRESETS["ddpg-0.1"]`` keeps the ones before."""
 
 
 class AlgorithmDefault(float):
@@ -64,8 +65,8 @@ class Config:
     (docs/results.md; ``WRITEUP_HYPERPARAMETERS`` has the write-up's): no L2 weight decay (its
     1e-4 collapsed most runs), OU noise decaying by a factor per env step to a floor of 5%
     (constant noise capped the average near 0.2), a larger tau, and 1000 uniform-random
-    warm-up steps. Shared DDPG's rates, tau and noise are its own (``ALGORITHM_DEFAULTS``),
-    chosen by a search; the other algorithms keep the fields' defaults.
+    warm-up steps. Shared DDPG's and TD3's rates, tau and noise are their own
+    (``ALGORITHM_DEFAULTS``), chosen by a search; the other algorithms keep the fields' defaults.
 
     Fields made with ``traced(...)`` are traced scalars (``Config.hyper()``): a sweep over
     them shares one compiled program. Every other field changes a shape or the program.
@@ -274,7 +275,8 @@ It learned once the buffer held one batch (512 transitions: 256 env steps)."""
 
 DDPG_0_1 = {"lr_actor": 1e-3, "lr_critic": 1e-3, "tau": 2e-2, "ou_sigma": 0.3, "noise_decay": 0.9999}
 """``--preset ddpg-0.1``: shared DDPG's defaults up to jaxddpg 0.1, which the tables of
-docs/results.md dated before 2026-12-24 ran at (the other algorithms' defaults are unchanged)."""
+docs/results.md dated before 2026-12-24 ran at; TD3's too (``--algorithm td3 --preset
+ddpg-0.1``). The other algorithms' defaults are unchanged."""
 
 FAST = {**DDPG_0_1, "num_envs": 16, "batch_size": 384, "chunk_steps": 1_000}
 """``--preset fast`` (shared DDPG): the fastest wall-clock to solve found on 2 CPU cores

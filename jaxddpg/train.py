@@ -39,7 +39,7 @@ class Args:
     config: Config = Config()
     preset: Literal["fast", "ddpg-0.1"] | None = None
     """Start from a named config (jaxddpg.config.PRESETS; fast: many envs per seed, the
-    shortest wall-clock to solve; ddpg-0.1: shared DDPG's defaults up to 0.1); other flags
+    shortest wall-clock to solve; ddpg-0.1: shared DDPG's and TD3's defaults up to 0.1); other flags
     override its values."""
     seed: int = 0
     """Random seed of the run (network init, serves, noise, replay sampling)."""

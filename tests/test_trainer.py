@@ -197,20 +197,29 @@ def test_a_config_for_another_algorithm_resets_only_what_that_algorithm_does_not
 
 
 def test_each_algorithm_starts_from_its_own_defaults_and_a_set_value_stays():
-    """Shared DDPG's searched defaults are its own: another algorithm, reached by any route,
-    has the fields' defaults, while a value someone set survives the change of algorithm."""
+    """Searched defaults are their algorithm's own: every algorithm, reached by any route, has
+    its own values where it has them and the fields' elsewhere, while a value someone set
+    survives the change of algorithm."""
     import dataclasses
 
-    from jaxddpg.config import ALGORITHM_DEFAULTS, DDPG_0_1
+    from jaxddpg.agents import AGENTS
+    from jaxddpg.config import ALGORITHM_DEFAULTS, DDPG_0_1, unread
 
-    own = ALGORITHM_DEFAULTS["ddpg"]
     fields = {f.name: f.default for f in dataclasses.fields(Config)}
-    assert {k: getattr(Config(), k) for k in own} == own and all(own[k] != fields[k] for k in own)
-    for td3 in (Config(algorithm="td3"), Config().replace(algorithm="td3"), Config().for_algorithm("td3")):
-        assert {k: getattr(td3, k) for k in own} == {k: fields[k] for k in own}
+    searched = set().union(*ALGORITHM_DEFAULTS.values())
+    assert {"ddpg", "td3"} <= set(ALGORITHM_DEFAULTS)
+    for name in AGENTS:
+        own = ALGORITHM_DEFAULTS.get(name, {})
+        assert all(own[k] != fields[k] for k in own)
+        for c in (Config(algorithm=name), Config().replace(algorithm=name), Config().for_algorithm(name),
+                  Config(algorithm="td3").replace(algorithm=name)):
+            read = [k for k in searched if unread(c, k) is None]
+            assert {k: getattr(c, k) for k in read} == {k: own.get(k, fields[k]) for k in read}, name
     assert Config(tau=0.05).replace(algorithm="td3").tau == 0.05 and Config(tau=0.05).replace(algorithm="ddpg").tau == 0.05
     assert Config().replace(algorithm="td3").replace(algorithm="ddpg") == Config()
-    assert {k: getattr(Config(**DDPG_0_1), k) for k in own} == DDPG_0_1 and set(DDPG_0_1) == set(own)
+    assert set(DDPG_0_1) == searched
+    for name in ("ddpg", "td3"):
+        assert {k: getattr(Config(algorithm=name, **DDPG_0_1), k) for k in searched} == DDPG_0_1
 
 
 @pytest.mark.parametrize("table, message", [({"sac": {"ou_sigma": 0.1}}, r"\['ou_sigma'\] are not float traced fields that sac reads"),
