@@ -180,4 +180,4 @@ def test_a_grid_over_algorithms_gives_each_its_own_defaults_through_the_saved_sp
     configs = {g.config.algorithm: g.config.replace(**setting) for g in _groups(spec) for setting in g.settings}
     for name, c in configs.items():
         assert c == Config(algorithm=name, total_steps=2000, lr_critic=5e-4)
-    assert configs["ddpg"].tau != configs["td3"].tau
+    assert configs["ddpg"].ou_sigma != configs["td3"].ou_sigma and configs["ddpg"].tau != configs["sac"].tau
