@@ -12,8 +12,9 @@ settings confirmed on held-out seeds beside the current defaults.
 
 A single trial's time to solve is mostly its seed's luck, which is why the study only
 proposes and the held-out seeds decide: the choice is the setting with the most seeds solved,
-then the lowest KM median. Its 32-seed table is ``python -m jaxddpg.sweep --seeds 32
---total-steps 150000 --stop-when-solved`` with its values. Writes
+then the lowest KM median. Eight seeds rank medians but cannot see a one-in-eight failure
+rate, so its 32-seed table decides whether it becomes a default: ``python -m jaxddpg.sweep
+--seeds 32 --total-steps 150000 --stop-when-solved`` with its values. Writes
 benchmarks/results/<--name>.json (default defaults_search-<algorithm>-<isa>) and a table. With
 --out the study stays in that folder (study.db, trials.csv), and a killed run started again
 with the same arguments resumes it; its search seconds are then the resumed part's.
