@@ -42,14 +42,20 @@ from benchmarks.host import compiled_for  # noqa: E402
 from benchmarks.search import optuna_method  # noqa: E402
 from jaxddpg import space  # noqa: E402
 from jaxddpg.agents import AGENTS  # noqa: E402
-from jaxddpg.config import Config  # noqa: E402
+from jaxddpg.config import Config, unread  # noqa: E402
 from jaxddpg.stats import kaplan_meier  # noqa: E402
 
 HELD_OUT = 10_000
 """The first confirming seed: far above any trial's."""
 SPACE = ("lr_actor=1e-4:1e-2:log", "lr_critic=1e-4:1e-2:log", "tau=3e-3:0.1:log", "ou_sigma=0.1:0.6:log",
-         "noise_decay=0.9995:0.99998")
-"""The default search: the rates, tau and the noise's scale and decay, a decade or so round the defaults."""
+         "noise_decay=0.9995:0.99998", "alpha_init=1e-3:0.3:log")
+"""The default search, of these the fields the algorithm reads: the rates, tau, the added noise's
+scale and decay (ddpg's family) or the temperature's start (sac's), a decade or so round the defaults."""
+
+
+def default_space(config: Config) -> list[str]:
+    """The items of ``SPACE`` whose field a run of ``config`` reads."""
+    return [item for item in SPACE if unread(config, item.partition("=")[0]) is None]
 
 
 def candidates(trials: list[dict], dims, k: int) -> dict[str, dict]:
@@ -86,7 +92,7 @@ def confirm(config: Config, settings: dict[str, dict], seeds: int) -> tuple[list
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--algorithm", choices=AGENTS, default="ddpg")
-    ap.add_argument("--space", nargs="+", default=list(SPACE), help="searched fields (jaxddpg.space)")
+    ap.add_argument("--space", nargs="+", default=None, help="searched fields (jaxddpg.space; default: SPACE's that the algorithm reads)")
     ap.add_argument("--budget", type=count, default=60_000, help="env steps per trial")
     ap.add_argument("--batch", type=count, default=16, help="trials training at once")
     ap.add_argument("--compute", type=count, default=64, help="trial budgets the study spends")
@@ -100,7 +106,11 @@ def main() -> None:
     args = ap.parse_args()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     base = Config(algorithm=args.algorithm)
-    dims = space.parse(args.space, base)
+    args.space = args.space or default_space(base)
+    try:
+        dims = space.parse(args.space, base)
+    except ValueError as e:
+        ap.error(str(e))
     trials, search_s = optuna_method(base.replace(total_steps=args.budget, chunk_steps=args.chunk_steps), dims, args.batch,
                                      args.sampler_seed, "tpe", "median", budgets=args.compute, out=args.out)
     print(f"search: {len(trials)} trials, {sum(t['solved'] for t in trials)} solved, {search_s:.0f} s", flush=True)
