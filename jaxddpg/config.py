@@ -31,7 +31,8 @@ ALGORITHM_DEFAULTS = {
 }
 """Per algorithm, the traced fields whose default is its own rather than the field's: shared
 DDPG's and TD3's were chosen by an Optuna study and confirmed on held-out seeds
-(``benchmarks/defaults.py``, docs/results.md); ``PRESETS["ddpg-0.1"]`` keeps the ones before."""
+(``benchmarks/defaults.py``, docs/results.md; SAC's study found none faster than the fields');
+``PRESETS["ddpg-0.1"]`` keeps the ones before."""
 
 
 class AlgorithmDefault(float):
