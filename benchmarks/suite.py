@@ -7,9 +7,10 @@ hyperparameters of the published run it stands beside, at the published budget a
 envs per seed spreads them over its envs). After every chunk it plays ``EVAL_EPISODES``
 noise-free episodes of each seed's policy (the model cards report a deterministic policy's
 mean return over 10). Per cell and budget: the IQM [95% bootstrap] of the final greedy
-return over seeds; the Kaplan-Meier median env steps and wall seconds to the first greedy
-return at or above the threshold (seeds that never reach it censored at the budget; the
-seconds are those of the whole run set, its seeds sharing the cores, compile included); and
+return over seeds; where the source gives a line, the Kaplan-Meier median env steps and wall
+seconds to the first greedy return at or above it (seeds that never reach it censored at the
+budget; the seconds are those of the whole run set, its seeds sharing the cores, compile
+included); and
 the anchor's own number and source, or, where the anchor is a peer trained here (Brax's own
 trainers on Brax's envs), the peer's same measures, each seed trained alone. rejax's TD3 and
 SAC on the Pendulum cells join the table where ``benchmarks.rejax_pendulum`` (in a venv of
@@ -51,7 +52,8 @@ class Cell:
     budget, seeds and machine, whose measured row stands beside ours as the anchor."""
 
     config: Config
-    threshold: float
+    threshold: float | None
+    """The published line a greedy return is timed to; None where the source prints none."""
     anchor: str
     source: str
     peer: str | None = None
@@ -111,6 +113,20 @@ for env, steps in _BRAX:  # the budget rounded up to whole chunks of 32 envs
     CELLS[f"{env}-sac-32envs"] = _beside_brax_sac(env, **_in_layout)
     CELLS[f"{env}-sac-brax"] = _beside_brax_sac(env, "sac.train's rates", **_in_layout, **_BRAX_RATES)
 
+# JaxMARL's MPE: its IPPO and MAPPO baselines train simple_spread for 2M env steps (its
+# baselines/IPPO/config/ippo_rnn_mpe.yaml and MAPPO/config/mappo_homogenous_rnn_mpe.yaml) and
+# publish their returns only as plots, so these rows have no line to time and no printed
+# number beside them. The multi-agent learners at their defaults, in a many-env layout.
+_MPE = ("simple_spread", "simple_reference", "simple_tag", "simple_adversary")
+_MPE_LAYOUT = dict(num_envs=32, total_steps=2_000_000 // 32)
+"""32 envs per seed, one update per step of them (one per 32 env steps): JaxMARL's 2M env
+steps in 62,500 updates."""
+for env in _MPE:
+    for algorithm in ("maddpg", "masac"):
+        CELLS[f"{env}-{algorithm}"] = Cell(Config(algorithm=algorithm, env=f"jaxmarl/MPE_{env}_v3", **_MPE_LAYOUT), None,
+                                           "JaxMARL IPPO/MAPPO: plots only",
+                                           "JaxMARL pull request 77 and arXiv 2311.10090 (figures)")
+
 
 def _reaching(final: list[float], first: list[tuple[int, float] | None], total_steps: int, wall: list[float]) -> dict:
     """The IQM [95%] of the final greedy returns, and the Kaplan-Meier median env steps and
@@ -133,10 +149,12 @@ def measure(cell: Cell, seeds: int, total_steps: int) -> dict:
     r = run(c, np.stack([jax.random.PRNGKey(s) for s in range(seeds)]), progress=True, stop_when_solved=False)
     first = []
     for i in range(seeds):
-        hit = np.nonzero(r.greedy_score[i] >= cell.threshold)[0]
+        hit = np.nonzero(r.greedy_score[i] >= cell.threshold)[0] if cell.threshold is not None else []
         first.append((int(r.greedy_step[i, hit[0]]) * n, float(r.seconds_at(int(r.greedy_step[i, hit[0]])))) if len(hit) else None)
-    out = {"total_steps": total_steps, "seeds": seeds,
-           **_reaching([float(x) for x in r.greedy_score[:, -1]], first, total_steps, [r.wall_seconds] * seeds),
+    reaching = _reaching([float(x) for x in r.greedy_score[:, -1]], first, total_steps, [r.wall_seconds] * seeds)
+    if cell.threshold is None:  # nothing to reach
+        reaching.update(reached=None, km_median_steps=None, km_median_seconds=None)
+    out = {"total_steps": total_steps, "seeds": seeds, **reaching,
            "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
            "env_steps_per_second_per_run": total_steps / max(r.wall_seconds - r.compile_seconds, 1e-9),
            "greedy_curve": {"env_steps": (r.greedy_step[0] * n).tolist(), "returns": r.greedy_score.tolist()}}
@@ -174,7 +192,8 @@ def row(name: str, cell: Cell, m: dict) -> list:
 
 def _columns(env: str, algorithm: str, m: dict, anchor: str, source: str) -> list:
     ran = m.get("machine")
-    return [env, algorithm, f"{m['total_steps']:,}", f"{m['seeds']}", _iqm(m), f"{m['reached']}/{m['seeds']}",
+    reached = "-" if m["reached"] is None else f"{m['reached']}/{m['seeds']}"
+    return [env, algorithm, f"{m['total_steps']:,}", f"{m['seeds']}", _iqm(m), reached,
             _shown(m["km_median_steps"], "{:,.0f}"), _shown(m["km_median_seconds"], "{:.0f}"), anchor, source,
             f"{ran['cpu']}, {ran['isa']}, {ran['date']}" if ran else "-"]
 
