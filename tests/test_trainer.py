@@ -133,11 +133,18 @@ def test_vmapped_seeds_differ_and_each_equals_its_own_run():
 def test_the_runner_vmaps_a_devices_runs_as_on_accelerators():
     """vmap_width 2 (5 runs on 2 devices: two slots of 2 runs per device, padded) and None
     (one slot of all a device's runs, here 2: the same program) give every run its one-by-one
-    numbers, up to rounding."""
+    numbers, up to rounding.
+
+    Vmapped and lone programs round differently, and where a ReLU's input sits within that
+    rounding of zero the two take gradient steps a learning rate apart, which training then
+    amplifies on some CPUs past any rounding tolerance. Small rates keep such a step a
+    rounding difference, while a run in the wrong slot, or with the wrong key or order,
+    still differs from its lone self entirely."""
+    c = TINY.replace(lr_actor=1e-4, lr_critic=1e-4)
     for width, runs, slots in ((2, 5, 2), (None, 4, 1)):
         keys = jax.random.split(jax.random.PRNGKey(3), runs)
-        one = run(TINY, keys, progress=False, stop_when_solved=False)
-        vmapped = run(TINY, keys, progress=False, stop_when_solved=False, vmap_width=width)
+        one = run(c, keys, progress=False, stop_when_solved=False)
+        vmapped = run(c, keys, progress=False, stop_when_solved=False, vmap_width=width)
         assert (vmapped.layout.width, vmapped.layout.slots) == (2, slots) and one.layout.width == 1
         np.testing.assert_array_equal(vmapped.run_steps, one.run_steps)
         np.testing.assert_allclose(vmapped.log.metrics["critic_loss"], one.log.metrics["critic_loss"], rtol=1e-3, atol=1e-6)
