@@ -80,9 +80,9 @@ class Config:
     critics, learned temperature), masac (per-agent SAC actors, centralised twin critics),
     crossq (shared SAC without targets, batch renorm, one critic batch of s and s')."""
     env: str = "tennis"
-    """Env (``envs.registry``): tennis (Unity ML-Agents v0.4 Tennis), jaxmarl/MPE_simple_spread_v3
-    (JaxMARL's MPE simple_spread with continuous actions; the ``jaxmarl`` extra) or
-    gymnax/Pendulum-v1 (one agent; the ``gymnax`` extra)."""
+    """Env, a key of ``envs.registry.ENVS``: tennis (Unity ML-Agents v0.4 Tennis), tennis-competitive,
+    jaxmarl/MPE_* (the ``jaxmarl`` extra), gymnax/Pendulum-v1 (``gymnax``), brax/*, or
+    evojax/slimevolley and evojax/slimevolley-2p (``evojax``); the README's Envs table lists them."""
     total_steps: int = 300_000
     """Env-step budget per seed (each env step moves every agent once, in every parallel env)."""
     num_envs: int = 1
