@@ -10,9 +10,10 @@ mean return over 10). Per cell and budget: the IQM [95% bootstrap] of the final 
 return over seeds; where the source gives a line, the Kaplan-Meier median env steps and wall
 seconds to the first greedy return at or above it (seeds that never reach it censored at the
 budget; the seconds are those of the whole run set, its seeds sharing the cores, compile
-included); and
-the anchor's own number and source, or, where the anchor is a peer trained here (Brax's own
-trainers on Brax's envs), the peer's same measures, each seed trained alone. rejax's TD3 and
+included); on a competitive env (its task's teams; the greedy return reads the first team),
+each team's IQM of its last training-window average; and the anchor's own number and
+source, or, where the anchor is a peer trained here (Brax's own trainers on Brax's envs),
+the peer's same measures, each seed trained alone. rejax's TD3 and
 SAC on the Pendulum cells join the table where ``benchmarks.rejax_pendulum`` (in a venv of
 its own) has run. Writes benchmarks/results/suite.json (each cell with the machine it ran
 on), a table and suite.png (the greedy curves).
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
+from pathlib import Path
 
 from jaxddpg import compile_cache
 from jaxddpg.devices import set_up_process
@@ -118,9 +120,9 @@ for env, steps in _BRAX:  # the budget rounded up to whole chunks of 32 envs
 # publish their returns only as plots, so these rows have no line to time and no printed
 # number beside them. The multi-agent learners at their defaults, in a many-env layout.
 _MPE = ("simple_spread", "simple_reference", "simple_tag", "simple_adversary")
-_MPE_LAYOUT = dict(num_envs=32, total_steps=2_000_000 // 32)
-"""32 envs per seed, one update per step of them (one per 32 env steps): JaxMARL's 2M env
-steps in 62,500 updates."""
+_MPE_LAYOUT = dict(num_envs=128, total_steps=2_000_000 // 128)
+"""128 envs per seed, one update per step of them: JaxMARL's 2M env steps in 15,625 updates,
+near MADDPG's own rate (openai/maddpg, maddpg/trainer/maddpg.py: one update per 100 env steps)."""
 for env in _MPE:
     for algorithm in ("maddpg", "masac"):
         CELLS[f"{env}-{algorithm}"] = Cell(Config(algorithm=algorithm, env=f"jaxmarl/MPE_{env}_v3", **_MPE_LAYOUT), None,
@@ -140,10 +142,11 @@ def _reaching(final: list[float], first: list[tuple[int, float] | None], total_s
             "km_median_seconds": seconds.median}
 
 
-def measure(cell: Cell, seeds: int, total_steps: int) -> dict:
+def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None) -> dict:
     """Trains ``seeds`` seeds of the cell's config for ``total_steps`` env steps of one env (a
-    multiple of its ``num_envs`` * ``EVALUATIONS``), then the cell's peer on the same seeds
-    and budget. Env steps in the result count one env's steps, as the peer's do."""
+    multiple of its ``num_envs`` * ``EVALUATIONS``), hands the result to ``keep``, then trains
+    the cell's peer on the same seeds and budget. Env steps in the result count one env's
+    steps, as the peer's do."""
     n = cell.config.num_envs
     c = cell.config.replace(total_steps=total_steps // n, chunk_steps=total_steps // n // EVALUATIONS, eval_episodes=EVAL_EPISODES)
     r = run(c, np.stack([jax.random.PRNGKey(s) for s in range(seeds)]), progress=True, stop_when_solved=False)
@@ -154,6 +157,11 @@ def measure(cell: Cell, seeds: int, total_steps: int) -> dict:
     reaching = _reaching([float(x) for x in r.greedy_score[:, -1]], first, total_steps, [r.wall_seconds] * seeds)
     if cell.threshold is None:  # nothing to reach
         reaching.update(reached=None, km_median_steps=None, km_median_seconds=None)
+    task = ENVS[c.env].task
+    if task.teams:  # a competitive task's sides, apart: each seed's last training-window average
+        summaries = [r.summary_of(i, task)[0] for i in range(seeds)]
+        reaching["teams"] = {name: iqm_interval([s[f"final_avg100_{name}"] for s in summaries])._asdict()
+                             for name, _ in task.teams}
     out = {"total_steps": total_steps, "seeds": seeds, **reaching,
            "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
            "env_steps_per_second_per_run": total_steps / max(r.wall_seconds - r.compile_seconds, 1e-9),
@@ -161,12 +169,31 @@ def measure(cell: Cell, seeds: int, total_steps: int) -> dict:
     if cell.peer:
         from benchmarks.peers import brax_peer
 
-        runs = [brax_peer(cell.peer, seed, total_steps, c.env, EVAL_EPISODES) for seed in range(seeds)]
+        keep(out)  # the peer's seeds take as long again: a run stopped among them keeps ours
+
+        runs = []
+        for seed in range(seeds):
+            runs.append(brax_peer(cell.peer, seed, total_steps, c.env, EVAL_EPISODES))
+            if _mappings_left() < 0.5:  # each sac.train's programs are new, and each maps its code
+                jax.clear_caches()  # the next seed compiles them again
+                runs[-1]["caches_cleared_after"] = True
         scored = [[t for t in p["timeline"] if "greedy_score" in t] for p in runs]
         hits = [next(((t["env_steps"], t["seconds"]) for t in ts if t["greedy_score"] >= cell.threshold), None) for ts in scored]
         out["peer"] = {"trainer": cell.peer, **_reaching([ts[-1]["greedy_score"] for ts in scored], hits, total_steps,
                                                          [p["wall_seconds"] for p in runs]), "runs": runs}
     return out
+
+
+def _mappings_left() -> float:
+    """The share of this process's memory mappings still free (Linux ``vm.max_map_count``,
+    which XLA's compiled code counts against and which 8 Brax halfcheetah seeds exhaust); 1
+    where unknown."""
+    try:
+        limit = int(Path("/proc/sys/vm/max_map_count").read_text())
+        with open("/proc/self/maps") as maps:
+            return 1 - sum(1 for _ in maps) / limit
+    except (OSError, ValueError):
+        return 1.0
 
 
 def _shown(v, fmt: str) -> str:
@@ -186,6 +213,8 @@ def row(name: str, cell: Cell, m: dict) -> list:
         p = m["peer"]
         anchor = (f"Brax {p['trainer']}: {_iqm(p)}, {p['reached']}/{m['seeds']} reach it, KM median "
                   f"{_shown(p['km_median_seconds'], '{:.0f}')} s")
+    elif cell.peer:
+        anchor = f"Brax {cell.peer}: its run stopped before it finished"
     notes = [f"{cell.config.num_envs} envs per seed"] * (cell.config.num_envs > 1) + [cell.settings] * bool(cell.settings)
     return _columns(cell.config.env, cell.config.algorithm + (f" ({', '.join(notes)})" if notes else ""), m, anchor, cell.source)
 
@@ -193,7 +222,10 @@ def row(name: str, cell: Cell, m: dict) -> list:
 def _columns(env: str, algorithm: str, m: dict, anchor: str, source: str) -> list:
     ran = m.get("machine")
     reached = "-" if m["reached"] is None else f"{m['reached']}/{m['seeds']}"
-    return [env, algorithm, f"{m['total_steps']:,}", f"{m['seeds']}", _iqm(m), reached,
+    teams = ", ".join(f"{name} {_iqm({'final_iqm': iq})}" for name, iq in m.get("teams", {}).items())
+    final = _iqm(m) + (f" (greedy, {next(iter(m['teams']))}); the last {ENVS[env].task.window} training episodes: {teams}"
+                       if teams else "")
+    return [env, algorithm, f"{m['total_steps']:,}", f"{m['seeds']}", final, reached,
             _shown(m["km_median_steps"], "{:,.0f}"), _shown(m["km_median_seconds"], "{:.0f}"), anchor, source,
             f"{ran['cpu']}, {ran['isa']}, {ran['date']}" if ran else "-"]
 
@@ -251,9 +283,12 @@ def main() -> None:
         cell = CELLS[name]
         base = args.total_steps or cell.budget
         for budget in [base] + ([base * args.long] if args.long else []):
-            results[f"{name}@{budget}"] = {"cell": name, "machine": machine(), **measure(cell, args.seeds, budget)}
+            def keep(m: dict, key: str = f"{name}@{budget}") -> None:  # a stopped run keeps what it measured
+                results[key] = {"cell": name, "machine": machine(), **m}
+                write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})
+
+            keep(measure(cell, args.seeds, budget, keep))
             print(row(name, cell, results[f"{name}@{budget}"]), flush=True)
-            write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})  # after each cell: a stopped run keeps them
     plot(results)
     rows = [row(m["cell"], CELLS[m["cell"]], m) for m in results.values() if m["cell"] in CELLS] + rejax_rows()
     print(table(["env", "algorithm", "env steps", "seeds", "final greedy return, IQM [95%]", "seeds reaching the threshold",
