@@ -170,7 +170,6 @@ def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None) -> di
         from benchmarks.peers import brax_peer
 
         keep(out)  # the peer's seeds take as long again: a run stopped among them keeps ours
-
         runs = []
         for seed in range(seeds):
             runs.append(brax_peer(cell.peer, seed, total_steps, c.env, EVAL_EPISODES))
@@ -186,8 +185,7 @@ def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None) -> di
 
 def _mappings_left() -> float:
     """The share of this process's memory mappings still free (Linux ``vm.max_map_count``,
-    which XLA's compiled code counts against and which 8 Brax halfcheetah seeds exhaust); 1
-    where unknown."""
+    which the code of every compiled program counts against); 1 where unknown."""
     try:
         limit = int(Path("/proc/sys/vm/max_map_count").read_text())
         with open("/proc/self/maps") as maps:
