@@ -42,6 +42,7 @@ import argparse
 import contextlib
 import time
 import types
+from pathlib import Path
 
 from jaxddpg import compile_cache
 from jaxddpg.devices import set_up_process
@@ -155,7 +156,22 @@ def brax_peer(name: str, seed: int, budget: int, env: str = "tennis", episodes: 
     timeline += [{"env_steps": s, "seconds": t, "greedy_score": greedy_score(make_policy, p, key, env, episodes)}
                  for s, t, p in snapshots]
     timeline.sort(key=lambda t: (t["seconds"], "greedy_score" in t))
-    return {"seed": seed, "wall_seconds": wall, "timeline": timeline}
+    run = {"seed": seed, "wall_seconds": wall, "timeline": timeline}
+    if _mappings_left() < 0.5:  # each train call's programs are new, and each maps its code
+        jax.clear_caches()  # so the next call compiles them again
+        run["caches_cleared_after"] = True
+    return run
+
+
+def _mappings_left() -> float:
+    """The share of this process's memory mappings still free (Linux ``vm.max_map_count``,
+    which the code of every compiled program counts against); 1 where unknown."""
+    try:
+        limit = int(Path("/proc/sys/vm/max_map_count").read_text())
+        with open("/proc/self/maps") as maps:
+            return 1 - sum(1 for _ in maps) / limit
+    except (OSError, ValueError):
+        return 1.0
 
 
 def jaxddpg_peer(preset: str, seed: int, budget: int) -> dict:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
-from pathlib import Path
 
 from jaxddpg import compile_cache
 from jaxddpg.devices import set_up_process
@@ -170,28 +169,12 @@ def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None) -> di
         from benchmarks.peers import brax_peer
 
         keep(out)  # the peer's seeds take as long again: a run stopped among them keeps ours
-        runs = []
-        for seed in range(seeds):
-            runs.append(brax_peer(cell.peer, seed, total_steps, c.env, EVAL_EPISODES))
-            if _mappings_left() < 0.5:  # each sac.train's programs are new, and each maps its code
-                jax.clear_caches()  # the next seed compiles them again
-                runs[-1]["caches_cleared_after"] = True
+        runs = [brax_peer(cell.peer, seed, total_steps, c.env, EVAL_EPISODES) for seed in range(seeds)]
         scored = [[t for t in p["timeline"] if "greedy_score" in t] for p in runs]
         hits = [next(((t["env_steps"], t["seconds"]) for t in ts if t["greedy_score"] >= cell.threshold), None) for ts in scored]
         out["peer"] = {"trainer": cell.peer, **_reaching([ts[-1]["greedy_score"] for ts in scored], hits, total_steps,
                                                          [p["wall_seconds"] for p in runs]), "runs": runs}
     return out
-
-
-def _mappings_left() -> float:
-    """The share of this process's memory mappings still free (Linux ``vm.max_map_count``,
-    which the code of every compiled program counts against); 1 where unknown."""
-    try:
-        limit = int(Path("/proc/sys/vm/max_map_count").read_text())
-        with open("/proc/self/maps") as maps:
-            return 1 - sum(1 for _ in maps) / limit
-    except (OSError, ValueError):
-        return 1.0
 
 
 def _shown(v, fmt: str) -> str:
