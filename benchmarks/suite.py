@@ -37,6 +37,7 @@ import numpy as np  # noqa: E402
 from benchmarks.common import RESULTS, count, machine, read, table, write  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
 from jaxddpg import Config, report  # noqa: E402
+from jaxddpg.loop import task_of  # noqa: E402
 from jaxddpg.runner import run  # noqa: E402
 from jaxddpg.stats import iqm_interval, kaplan_meier  # noqa: E402
 
@@ -156,7 +157,7 @@ def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None) -> di
     reaching = _reaching([float(x) for x in r.greedy_score[:, -1]], first, total_steps, [r.wall_seconds] * seeds)
     if cell.threshold is None:  # nothing to reach
         reaching.update(reached=None, km_median_steps=None, km_median_seconds=None)
-    task = ENVS[c.env].task
+    task = task_of(c)
     if task.teams:  # a competitive task's sides, apart: each seed's last training-window average
         summaries = [r.summary_of(i, task)[0] for i in range(seeds)]
         reaching["teams"] = {name: iqm_interval([s[f"final_avg100_{name}"] for s in summaries])._asdict()
