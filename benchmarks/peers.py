@@ -76,6 +76,14 @@ PPO = dict(episode_length=1000, num_envs=128, batch_size=256, num_minibatches=8,
            num_eval_envs=32)
 SAC = dict(episode_length=1000, num_envs=32, batch_size=256, learning_rate=6e-4, discounting=0.99, normalize_observations=True,
            reward_scaling=10.0, grad_updates_per_step=8, min_replay_size=4096, max_replay_size=500_000, num_eval_envs=32)
+PPO_BRAX = {
+    "inverted_double_pendulum": dict(num_envs=2048, batch_size=1024, num_minibatches=32, unroll_length=5, num_updates_per_batch=4,
+                                     learning_rate=3e-4, entropy_cost=1e-2, discounting=0.97, reward_scaling=10,
+                                     normalize_observations=True, action_repeat=1, num_eval_envs=32),
+}
+"""Brax's own PPO settings for its envs (``notebooks/training.ipynb`` in google/brax, whose
+budget for inverted_double_pendulum is 20M env steps), but the budget and evaluations: on a
+Brax env, ``brax_peer("ppo", ...)`` trains with these (the ``PPO`` above is Tennis's)."""
 
 
 _SCORERS: dict = {}
@@ -106,6 +114,22 @@ def brax_environment(env: str):
     from envs.brax import _load
 
     return _load(env.removeprefix("brax/"))[0], registry.make(env).max_steps
+
+
+def ppo_settings(env: str) -> dict:
+    """Brax's PPO settings for jaxddpg's ``env``: Tennis's ``PPO``, or Brax's own for its env."""
+    if env == "tennis":
+        return PPO
+    if env.removeprefix("brax/") not in PPO_BRAX:
+        raise ValueError(f"env {env!r}: Brax's PPO settings are known here for tennis and brax/{', brax/'.join(PPO_BRAX)}")
+    return PPO_BRAX[env.removeprefix("brax/")]
+
+
+def ppo_iteration(env: str) -> int:
+    """Env steps of one of Brax's PPO iterations on ``env``: batch x minibatches x unroll x
+    action repeat (``ppo.train`` rounds each evaluation's share of the budget up to these)."""
+    s = ppo_settings(env)
+    return s["batch_size"] * s["num_minibatches"] * s["unroll_length"] * s.get("action_repeat", 1)
 
 
 @contextlib.contextmanager
@@ -146,7 +170,7 @@ def brax_peer(name: str, seed: int, budget: int, env: str = "tennis", episodes: 
         if name == "ppo":
             make_policy, params, _ = ppo.train(environment=environment, num_timesteps=budget, num_evals=EVALS, seed=seed,
                                                progress_fn=progress, policy_params_fn=lambda s, _, p: record(s, p),
-                                               **(PPO | {"episode_length": length}))
+                                               **(ppo_settings(env) | {"episode_length": length}))
         else:
             with sac_params_hook(record):
                 make_policy, params, _ = sac.train(environment=environment, num_timesteps=budget, num_evals=EVALS,

@@ -13,7 +13,8 @@ budget; the seconds are those of the whole run set, its seeds sharing the cores,
 included); on a competitive env (its task's teams; the greedy return reads the first team),
 each team's IQM of its last training-window average; and the anchor's own number and
 source, or, where the anchor is a peer trained here (Brax's own trainers on Brax's envs),
-the peer's same measures, each seed trained alone. rejax's TD3 and
+the peer's same measures, each seed trained alone (PPO at env steps of its own,
+``Cell.peer_steps``). rejax's TD3 and
 SAC on the Pendulum cells join the table where ``benchmarks.rejax_pendulum`` (in a venv of
 its own) has run. Writes benchmarks/results/suite.json (each cell with the machine it ran
 on), a table and suite.png (the greedy curves).
@@ -59,6 +60,9 @@ class Cell:
     anchor: str
     source: str
     peer: str | None = None
+    peer_steps: int | None = None
+    """The peer's env steps at the cell's budget, where they are not the cell's: on-policy PPO
+    needs more env steps for the same work (scaled with the budget by --long and --total-steps)."""
     settings: str = ""
     """What sets the row's hyperparameters apart, where two rows share an env and algorithm."""
 
@@ -103,17 +107,26 @@ temperature's start: with rewards x10, Q and the soft target scale by 10 but the
 does not, so alpha 1 there weighs as alpha 0.1 here (Adam's steps do not see the scale)."""
 
 
-def _beside_brax_sac(env: str, settings: str = "", **config) -> Cell:
-    return Cell(Config(env=f"brax/{env}", **(_SB3_SAC | config)), ENVS[f"brax/{env}"].task.target, "Brax sac.train, timed here",
-                "brax.training.agents.sac (benchmarks/peers.py)", peer="sac", settings=settings)
+def _beside_brax(env: str, settings: str = "", peer: str = "sac", peer_steps: int | None = None, **config) -> Cell:
+    return Cell(Config(env=f"brax/{env}", **(_SB3_SAC | config)), ENVS[f"brax/{env}"].task.target,
+                f"Brax {peer}.train, timed here", f"brax.training.agents.{peer} (benchmarks/peers.py)", peer=peer,
+                peer_steps=peer_steps, settings=settings)
 
 
-CELLS |= {f"{env}-sac": _beside_brax_sac(env, total_steps=steps) for env, steps in _BRAX}
+CELLS |= {f"{env}-sac": _beside_brax(env, total_steps=steps) for env, steps in _BRAX}
 _CHUNK = _BRAX_LAYOUT["num_envs"] * EVALUATIONS
-for env, steps in _BRAX:  # the budget rounded up to whole chunks of 32 envs
-    _in_layout = dict(total_steps=-(-steps // _CHUNK) * EVALUATIONS, **_BRAX_LAYOUT)
-    CELLS[f"{env}-sac-32envs"] = _beside_brax_sac(env, **_in_layout)
-    CELLS[f"{env}-sac-brax"] = _beside_brax_sac(env, "sac.train's rates", **_in_layout, **_BRAX_RATES)
+_IN_LAYOUT = {env: dict(total_steps=-(-steps // _CHUNK) * EVALUATIONS, **_BRAX_LAYOUT) for env, steps in _BRAX}
+"""sac.train's layout, each budget rounded up to whole chunks of 32 envs."""
+for env in _IN_LAYOUT:
+    CELLS[f"{env}-sac-32envs"] = _beside_brax(env, **_IN_LAYOUT[env])
+    CELLS[f"{env}-sac-brax"] = _beside_brax(env, "sac.train's rates", **_IN_LAYOUT[env], **_BRAX_RATES)
+_PPO_STEPS = 11 * 1024 * 32 * 5
+"""Brax's PPO beside the same row on inverted_double_pendulum, at its own settings there
+(``benchmarks.peers.PPO_BRAX``): 11 of its iterations (batch 1024 x 32 minibatches x unroll 5
+env steps each), one per evaluation after the first, the fewest its ``num_evals`` allows. The
+row's 20,480 env steps are under one iteration."""
+CELLS["inverted_double_pendulum-sac-ppo"] = _beside_brax("inverted_double_pendulum", "sac.train's rates", "ppo", _PPO_STEPS,
+                                                         **_IN_LAYOUT["inverted_double_pendulum"], **_BRAX_RATES)
 
 # JaxMARL's MPE: its IPPO and MAPPO baselines train simple_spread for 2M env steps (its
 # baselines/IPPO/config/ippo_rnn_mpe.yaml and MAPPO/config/mappo_homogenous_rnn_mpe.yaml) and
@@ -170,11 +183,13 @@ def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None) -> di
         from benchmarks.peers import brax_peer
 
         keep(out)  # the peer's seeds take as long again: a run stopped among them keeps ours
-        runs = [brax_peer(cell.peer, seed, total_steps, c.env, EVAL_EPISODES) for seed in range(seeds)]
+        steps = total_steps if cell.peer_steps is None else -(-cell.peer_steps * total_steps // cell.budget)
+        runs = [brax_peer(cell.peer, seed, steps, c.env, EVAL_EPISODES) for seed in range(seeds)]
         scored = [[t for t in p["timeline"] if "greedy_score" in t] for p in runs]
         hits = [next(((t["env_steps"], t["seconds"]) for t in ts if t["greedy_score"] >= cell.threshold), None) for ts in scored]
-        out["peer"] = {"trainer": cell.peer, **_reaching([ts[-1]["greedy_score"] for ts in scored], hits, total_steps,
-                                                         [p["wall_seconds"] for p in runs]), "runs": runs}
+        out["peer"] = {"trainer": cell.peer, "total_steps": scored[0][-1]["env_steps"],
+                       **_reaching([ts[-1]["greedy_score"] for ts in scored], hits, steps, [p["wall_seconds"] for p in runs]),
+                       "runs": runs}
     return out
 
 
@@ -193,7 +208,8 @@ def row(name: str, cell: Cell, m: dict) -> list:
     anchor = cell.anchor if m["total_steps"] == cell.budget else "-"
     if "peer" in m:  # a peer timed here: its own measured numbers
         p = m["peer"]
-        anchor = (f"Brax {p['trainer']}: {_iqm(p)}, {p['reached']}/{m['seeds']} reach it, KM median "
+        at = f" at {p['total_steps']:,} env steps" if p.get("total_steps", m["total_steps"]) != m["total_steps"] else ""
+        anchor = (f"Brax {p['trainer']}{at}: {_iqm(p)}, {p['reached']}/{m['seeds']} reach it, KM median "
                   f"{_shown(p['km_median_seconds'], '{:.0f}')} s")
     elif cell.peer:
         anchor = f"Brax {cell.peer}: its run stopped before it finished"
