@@ -125,13 +125,6 @@ def ppo_settings(env: str) -> dict:
     return PPO_BRAX[env.removeprefix("brax/")]
 
 
-def ppo_iteration(env: str) -> int:
-    """Env steps of one of Brax's PPO iterations on ``env``: batch x minibatches x unroll x
-    action repeat (``ppo.train`` rounds each evaluation's share of the budget up to these)."""
-    s = ppo_settings(env)
-    return s["batch_size"] * s["num_minibatches"] * s["unroll_length"] * s.get("action_repeat", 1)
-
-
 @contextlib.contextmanager
 def sac_params_hook(record):
     """brax 0.14's ``sac.train`` has no ``policy_params_fn``; its only look at the parameters at

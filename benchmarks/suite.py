@@ -187,7 +187,7 @@ def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None) -> di
         runs = [brax_peer(cell.peer, seed, steps, c.env, EVAL_EPISODES) for seed in range(seeds)]
         scored = [[t for t in p["timeline"] if "greedy_score" in t] for p in runs]
         hits = [next(((t["env_steps"], t["seconds"]) for t in ts if t["greedy_score"] >= cell.threshold), None) for ts in scored]
-        out["peer"] = {"trainer": cell.peer, "total_steps": scored[0][-1]["env_steps"],
+        out["peer"] = {"trainer": cell.peer, "total_steps": steps,
                        **_reaching([ts[-1]["greedy_score"] for ts in scored], hits, steps, [p["wall_seconds"] for p in runs]),
                        "runs": runs}
     return out
