@@ -11,9 +11,11 @@ each seed's final policy plays 1000 more, slimevolleygym's protocol. Per way: th
 over seeds of the 1000-game score, and, for each row of slimevolleygym's table, how many
 seeds passed it in a greedy evaluation and the Kaplan-Meier median game steps and seconds to
 the first time (seeds that never did censored at the budget). Writes
-benchmarks/results/slimevolley.json, a table and slimevolley.png (the greedy curves).
+benchmarks/results/<--name>.json (default slimevolley), a table and <--name>.png (the greedy
+curves).
 
     python -m benchmarks.slimevolley [--seeds 8] [--total-steps 20000] [--num-envs 16] [--algorithms sac]
+                                     [--ways direct selfplay] [--name slimevolley]
 """
 from __future__ import annotations
 
@@ -82,6 +84,7 @@ def main() -> None:
     parser.add_argument("--num-envs", type=count, default=16)
     parser.add_argument("--algorithms", nargs="+", choices=SHARED, default=["sac"])
     parser.add_argument("--ways", nargs="+", choices=list(WAYS), default=list(WAYS))
+    parser.add_argument("--name", default="slimevolley", help="the results' name under benchmarks/results/")
     args = parser.parse_args()
     if args.total_steps < max(EVALUATIONS, SNAPSHOTS):
         parser.error(f"--total-steps {args.total_steps}: must be >= {max(EVALUATIONS, SNAPSHOTS)}, one chunk per evaluation")
@@ -90,9 +93,9 @@ def main() -> None:
         for way in args.ways:
             results[f"{algorithm}-{way}"] = measure(algorithm, way, args.seeds, args.total_steps, args.num_envs)
             print(row(results[f"{algorithm}-{way}"]), flush=True)
-            write("slimevolley", {"table": TABLE, "final_games": FINAL_GAMES, "results": results})
+            write(args.name, {"table": TABLE, "final_games": FINAL_GAMES, "results": results})
     curves = {f"{m['algorithm']} {m['way']}": (m["greedy_curve"]["env_steps"], m["greedy_curve"]["scores"]) for m in results.values()}
-    report.plot_curve_panels(RESULTS / "slimevolley.png", {"Slime Volleyball against the built-in policy": (TABLE["PPO"], curves)},
+    report.plot_curve_panels(RESULTS / f"{args.name}.png", {"Slime Volleyball against the built-in policy": (TABLE["PPO"], curves)},
                              "env steps", f"greedy score, {EVAL_EPISODES} games")
     print(table(["algorithm", "way", "game steps per seed", "seeds", f"score over {FINAL_GAMES} games, IQM [95%]",
                  *(f"passed {n} ({v}): seeds, KM median" for n, v in TABLE.items())], [row(m) for m in results.values()]))
