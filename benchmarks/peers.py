@@ -80,10 +80,25 @@ PPO_BRAX = {
     "inverted_double_pendulum": dict(num_envs=2048, batch_size=1024, num_minibatches=32, unroll_length=5, num_updates_per_batch=4,
                                      learning_rate=3e-4, entropy_cost=1e-2, discounting=0.97, reward_scaling=10,
                                      normalize_observations=True, action_repeat=1, num_eval_envs=32),
+    "reacher": dict(num_envs=2048, batch_size=256, num_minibatches=32, unroll_length=50, num_updates_per_batch=8,
+                    learning_rate=3e-4, entropy_cost=1e-3, discounting=0.95, reward_scaling=5, normalize_observations=True,
+                    action_repeat=1, num_eval_envs=32),
+    "halfcheetah": dict(num_envs=2048, batch_size=512, num_minibatches=32, unroll_length=20, num_updates_per_batch=8,
+                        learning_rate=3e-4, entropy_cost=1e-3, discounting=0.95, reward_scaling=1, normalize_observations=True,
+                        action_repeat=1, num_eval_envs=32),
 }
 """Brax's own PPO settings for its envs (``notebooks/training.ipynb`` in google/brax, whose
-budget for inverted_double_pendulum is 20M env steps), but the budget and evaluations: on a
-Brax env, ``brax_peer("ppo", ...)`` trains with these (the ``PPO`` above is Tennis's)."""
+budgets are 20M env steps for inverted_double_pendulum and 50M for the others), but the
+budget and evaluations, and reacher's action repeat: the notebook's 4 acts on every fourth
+step, where the env scored here (Gymnasium's Reacher, 50 steps) and jaxddpg act on every one.
+On a Brax env, ``brax_peer("ppo", ...)`` trains with these (the ``PPO`` above is Tennis's)."""
+
+
+def ppo_steps(env: str) -> int:
+    """The fewest env steps Brax's PPO trains ``env`` for at ``EVALS`` evaluations: one of its
+    iterations (batch x minibatches x unroll x action repeat env steps) after each but the first."""
+    s = ppo_settings(env)
+    return (EVALS - 1) * s["batch_size"] * s["num_minibatches"] * s["unroll_length"] * s.get("action_repeat", 1)
 
 
 _SCORERS: dict = {}

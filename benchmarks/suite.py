@@ -17,9 +17,12 @@ the peer's same measures, each seed trained alone (PPO at env steps of its own,
 ``Cell.peer_steps``). rejax's TD3 and
 SAC on the Pendulum cells join the table where ``benchmarks.rejax_pendulum`` (in a venv of
 its own) has run. Writes benchmarks/results/suite.json (each cell with the machine it ran
-on), a table and suite.png (the greedy curves).
+on), a table and suite.png (the greedy curves). The file keeps what a stopped run measured
+(jaxddpg's half of a cell, then each peer seed as it finishes); --resume goes on from there
+on the same machine, for cells whose peer takes longer than one sitting.
 
     python -m benchmarks.suite [--seeds 8] [--long 10] [--cells pendulum-td3 reacher-sac ...] [--total-steps N]
+                               [--resume]
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks.common import RESULTS, count, machine, read, table, write  # noqa: E402
+from benchmarks.peers import SAC, brax_peer, ppo_steps  # noqa: E402
 from envs.registry import ENVS  # noqa: E402
 from jaxddpg import Config, report  # noqa: E402
 from jaxddpg.loop import task_of  # noqa: E402
@@ -120,13 +124,12 @@ _IN_LAYOUT = {env: dict(total_steps=-(-steps // _CHUNK) * EVALUATIONS, **_BRAX_L
 for env in _IN_LAYOUT:
     CELLS[f"{env}-sac-32envs"] = _beside_brax(env, **_IN_LAYOUT[env])
     CELLS[f"{env}-sac-brax"] = _beside_brax(env, "sac.train's rates", **_IN_LAYOUT[env], **_BRAX_RATES)
-_PPO_STEPS = 11 * 1024 * 32 * 5
-"""Brax's PPO beside the same row on inverted_double_pendulum, at its own settings there
-(``benchmarks.peers.PPO_BRAX``): 11 of its iterations (batch 1024 x 32 minibatches x unroll 5
-env steps each), one per evaluation after the first, the fewest its ``num_evals`` allows. The
-row's 20,480 env steps are under one iteration."""
-CELLS["inverted_double_pendulum-sac-ppo"] = _beside_brax("inverted_double_pendulum", "sac.train's rates", "ppo", _PPO_STEPS,
-                                                         **_IN_LAYOUT["inverted_double_pendulum"], **_BRAX_RATES)
+# Brax's PPO beside the same rows, at its own settings for each env (``peers.PPO_BRAX``) and
+# the fewest env steps its evaluations allow (``peers.ppo_steps``): one of its iterations is
+# already more than a row's budget.
+for env in _IN_LAYOUT:
+    CELLS[f"{env}-sac-ppo"] = _beside_brax(env, "sac.train's rates", "ppo", ppo_steps(f"brax/{env}"), **_IN_LAYOUT[env],
+                                           **_BRAX_RATES)
 
 # JaxMARL's MPE: its IPPO and MAPPO baselines train simple_spread for 2M env steps (its
 # baselines/IPPO/config/ippo_rnn_mpe.yaml and MAPPO/config/mappo_homogenous_rnn_mpe.yaml) and
@@ -155,13 +158,35 @@ def _reaching(final: list[float], first: list[tuple[int, float] | None], total_s
             "km_median_seconds": seconds.median}
 
 
-def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None) -> dict:
+def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None, earlier: dict | None = None) -> dict:
     """Trains ``seeds`` seeds of the cell's config for ``total_steps`` env steps of one env (a
-    multiple of its ``num_envs`` * ``EVALUATIONS``), hands the result to ``keep``, then trains
-    the cell's peer on the same seeds and budget. Env steps in the result count one env's
-    steps, as the peer's do."""
+    multiple of its ``num_envs`` * ``EVALUATIONS``), then the cell's peer on the same seeds and
+    budget, one seed at a time, handing what is measured so far to ``keep`` after each, so a
+    stopped run keeps it. ``earlier``: such a stopped run's record (``resumable``), whose
+    jaxddpg half, machine and finished peer seeds (each with its date) are kept and not
+    trained again. Env steps in the result count one env's steps, as the peer's do."""
     n = cell.config.num_envs
     c = cell.config.replace(total_steps=total_steps // n, chunk_steps=total_steps // n // EVALUATIONS, eval_episodes=EVAL_EPISODES)
+    out = {k: v for k, v in earlier.items() if k != "cell"} if earlier else _ours(cell, c, seeds, total_steps)
+    if cell.peer:
+        steps = total_steps if cell.peer_steps is None else -(-cell.peer_steps * total_steps // cell.budget)
+        runs = list(out.get("peer", {}).get("runs", []))
+        for seed in range(len(runs), seeds):
+            keep(out)
+            runs.append({**brax_peer(cell.peer, seed, steps, c.env, EVAL_EPISODES), "date": machine()["date"]})
+            scored = [[t for t in p["timeline"] if "greedy_score" in t] for p in runs]
+            hits = [next(((t["env_steps"], t["seconds"]) for t in ts if t["greedy_score"] >= cell.threshold), None)
+                    for ts in scored]
+            out["peer"] = {"trainer": cell.peer, "total_steps": steps, "seeds": len(runs),
+                           **_reaching([ts[-1]["greedy_score"] for ts in scored], hits, steps, [p["wall_seconds"] for p in runs]),
+                           "runs": runs}
+    return out
+
+
+def _ours(cell: Cell, c: Config, seeds: int, total_steps: int) -> dict:
+    """jaxddpg's half of a cell: ``c`` (the cell's config in chunks) trained on ``seeds`` seeds
+    as one run set, and its measures."""
+    n = cell.config.num_envs
     r = run(c, np.stack([jax.random.PRNGKey(s) for s in range(seeds)]), progress=True, stop_when_solved=False)
     first = []
     for i in range(seeds):
@@ -175,22 +200,25 @@ def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None) -> di
         summaries = [r.summary_of(i, task)[0] for i in range(seeds)]
         reaching["teams"] = {name: iqm_interval([s[f"final_avg100_{name}"] for s in summaries])._asdict()
                              for name, _ in task.teams}
-    out = {"total_steps": total_steps, "seeds": seeds, **reaching,
-           "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
-           "env_steps_per_second_per_run": total_steps / max(r.wall_seconds - r.compile_seconds, 1e-9),
-           "greedy_curve": {"env_steps": (r.greedy_step[0] * n).tolist(), "returns": r.greedy_score.tolist()}}
-    if cell.peer:
-        from benchmarks.peers import brax_peer
+    return {"total_steps": total_steps, "seeds": seeds, **reaching,
+            "wall_seconds": r.wall_seconds, "compile_seconds": r.compile_seconds,
+            "env_steps_per_second_per_run": total_steps / max(r.wall_seconds - r.compile_seconds, 1e-9),
+            "greedy_curve": {"env_steps": (r.greedy_step[0] * n).tolist(), "returns": r.greedy_score.tolist()}}
 
-        keep(out)  # the peer's seeds take as long again: a run stopped among them keeps ours
-        steps = total_steps if cell.peer_steps is None else -(-cell.peer_steps * total_steps // cell.budget)
-        runs = [brax_peer(cell.peer, seed, steps, c.env, EVAL_EPISODES) for seed in range(seeds)]
-        scored = [[t for t in p["timeline"] if "greedy_score" in t] for p in runs]
-        hits = [next(((t["env_steps"], t["seconds"]) for t in ts if t["greedy_score"] >= cell.threshold), None) for ts in scored]
-        out["peer"] = {"trainer": cell.peer, "total_steps": steps,
-                       **_reaching([ts[-1]["greedy_score"] for ts in scored], hits, steps, [p["wall_seconds"] for p in runs]),
-                       "runs": runs}
-    return out
+
+def resumable(key: str, kept: dict | None, seeds: int, here: dict) -> dict | None:
+    """What ``--resume`` keeps of the record ``kept`` under ``key``: all of it where its run
+    has the same seeds and ran on this machine (``here``, ``machine()``), None where there is
+    none; a record from another machine or seed count is refused, its seconds would not compare."""
+    if kept is None:
+        return None
+    if kept["seeds"] != seeds:
+        raise SystemExit(f"--resume: {key} was measured on {kept['seeds']} seeds, not {seeds}; give --seeds {kept['seeds']}")
+    ran = kept.get("machine") or {}
+    if (ran.get("cpu"), ran.get("isa"), ran.get("cores")) != (here["cpu"], here["isa"], here["cores"]):
+        raise SystemExit(f"--resume: {key} was measured on {ran.get('cpu')} ({ran.get('isa')}, {ran.get('cores')} cores), "
+                         f"not this {here['cpu']} ({here['isa']}, {here['cores']} cores); run it again without --resume")
+    return kept
 
 
 def _shown(v, fmt: str) -> str:
@@ -209,7 +237,9 @@ def row(name: str, cell: Cell, m: dict) -> list:
     if "peer" in m:  # a peer timed here: its own measured numbers
         p = m["peer"]
         at = f" at {p['total_steps']:,} env steps" if p.get("total_steps", m["total_steps"]) != m["total_steps"] else ""
-        anchor = (f"Brax {p['trainer']}{at}: {_iqm(p)}, {p['reached']}/{m['seeds']} reach it, KM median "
+        ran = p.get("seeds", m["seeds"])
+        so_far = f" ({ran} of {m['seeds']} seeds so far)" if ran < m["seeds"] else ""
+        anchor = (f"Brax {p['trainer']}{at}{so_far}: {_iqm(p)}, {p['reached']}/{ran} reach it, KM median "
                   f"{_shown(p['km_median_seconds'], '{:.0f}')} s")
     elif cell.peer:
         anchor = f"Brax {cell.peer}: its run stopped before it finished"
@@ -263,6 +293,9 @@ def main() -> None:
     parser.add_argument("--cells", nargs="+", choices=list(CELLS), default=list(CELLS))
     parser.add_argument("--total-steps", type=count, default=None,
                         help="run each cell at this many env steps instead of its budget (a look, not a row beside the anchor)")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep what a stopped run of the same cells, budgets and seeds measured on this machine, "
+                             "and train only the rest")
     args = parser.parse_args()
     for name in args.cells if args.total_steps is not None else ():
         unit = CELLS[name].config.num_envs * EVALUATIONS
@@ -271,12 +304,11 @@ def main() -> None:
                          f"({EVALUATIONS} evaluations x num_envs={CELLS[name].config.num_envs})")
     sac_peered = [n for n in args.cells if CELLS[n].peer == "sac"]
     if args.total_steps is not None and sac_peered:
-        from benchmarks.peers import SAC
-
         if args.total_steps <= SAC["min_replay_size"]:
             parser.error(f"--total-steps {args.total_steps}: Brax's sac.train, the peer of {', '.join(sac_peered)}, "
                          f"fills {SAC['min_replay_size']} env steps before it learns; give more")
     results = (read("suite") or {}).get("cells", {})  # the cells and budgets this run does not measure are kept
+    here = machine()
     for name in args.cells:
         cell = CELLS[name]
         base = args.total_steps or cell.budget
@@ -285,7 +317,8 @@ def main() -> None:
                 results[key] = {"cell": name, "machine": machine(), **m}
                 write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})
 
-            keep(measure(cell, args.seeds, budget, keep))
+            earlier = resumable(f"{name}@{budget}", results.get(f"{name}@{budget}"), args.seeds, here) if args.resume else None
+            keep(measure(cell, args.seeds, budget, keep, earlier))
             print(row(name, cell, results[f"{name}@{budget}"]), flush=True)
     plot(results)
     rows = [row(m["cell"], CELLS[m["cell"]], m) for m in results.values() if m["cell"] in CELLS] + rejax_rows()
