@@ -309,17 +309,17 @@ def main() -> None:
                          f"fills {SAC['min_replay_size']} env steps before it learns; give more")
     results = (read("suite") or {}).get("cells", {})  # the cells and budgets this run does not measure are kept
     here = machine()
-    for name in args.cells:
-        cell = CELLS[name]
-        base = args.total_steps or cell.budget
-        for budget in [base] + ([base * args.long] if args.long else []):
-            def keep(m: dict, key: str = f"{name}@{budget}") -> None:  # a stopped run keeps what it measured
-                results[key] = {"cell": name, "machine": machine(), **m}
-                write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})
+    todo = [(name, (args.total_steps or CELLS[name].budget) * k) for name in args.cells
+            for k in [1] + ([args.long] if args.long else [])]
+    earlier = {f"{n}@{b}": resumable(f"{n}@{b}", results.get(f"{n}@{b}"), args.seeds, here) if args.resume else None
+               for n, b in todo}  # every refusal before any training
+    for name, budget in todo:
+        def keep(m: dict, key: str = f"{name}@{budget}") -> None:  # a stopped run keeps what it measured
+            results[key] = {"cell": name, "machine": machine(), **m}
+            write("suite", {"eval_episodes": EVAL_EPISODES, "cells": results})
 
-            earlier = resumable(f"{name}@{budget}", results.get(f"{name}@{budget}"), args.seeds, here) if args.resume else None
-            keep(measure(cell, args.seeds, budget, keep, earlier))
-            print(row(name, cell, results[f"{name}@{budget}"]), flush=True)
+        keep(measure(CELLS[name], args.seeds, budget, keep, earlier[f"{name}@{budget}"]))
+        print(row(name, CELLS[name], results[f"{name}@{budget}"]), flush=True)
     plot(results)
     rows = [row(m["cell"], CELLS[m["cell"]], m) for m in results.values() if m["cell"] in CELLS] + rejax_rows()
     print(table(["env", "algorithm", "env steps", "seeds", "final greedy return, IQM [95%]", "seeds reaching the threshold",
