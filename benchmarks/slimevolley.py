@@ -20,6 +20,7 @@ curves).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from jaxddpg import compile_cache
 from jaxddpg.devices import set_up_process
@@ -86,6 +87,8 @@ def main() -> None:
     parser.add_argument("--ways", nargs="+", choices=list(WAYS), default=list(WAYS))
     parser.add_argument("--name", default="slimevolley", help="the results' name under benchmarks/results/")
     args = parser.parse_args()
+    if not args.name or Path(args.name).name != args.name or args.name.startswith("."):
+        parser.error(f"--name {args.name!r}: give a plain file name (no folder, no leading dot)")
     if args.total_steps < max(EVALUATIONS, SNAPSHOTS):
         parser.error(f"--total-steps {args.total_steps}: must be >= {max(EVALUATIONS, SNAPSHOTS)}, one chunk per evaluation")
     results = {}
