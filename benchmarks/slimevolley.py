@@ -77,7 +77,7 @@ def row(m: dict) -> list:
                                                              f"{m['rows'][n]['km_median_steps'] * games:,.0f} game steps / "
                                                              f"{m['rows'][n]['km_median_seconds']:.0f} s")
               for n in TABLE]
-    return [m["algorithm"], m["way"], str(m.get("updates_per_step", 1)), f"{m['total_steps'] * games:,}", str(m["seeds"]),
+    return [m["algorithm"], m["way"], str(m["updates_per_step"]), f"{m['total_steps'] * games:,}", str(m["seeds"]),
             iqm_text(m["final_iqm"], 2), *passed]
 
 
