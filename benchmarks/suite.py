@@ -163,8 +163,8 @@ def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None, earli
     multiple of its ``num_envs`` * ``EVALUATIONS``), then the cell's peer on the same seeds and
     budget, one seed at a time, handing what is measured so far to ``keep`` after each, so a
     stopped run keeps it. ``earlier``: such a stopped run's record (``resumable``), whose
-    jaxddpg half, machine and finished peer seeds (each with its date and CPU devices) are
-    kept and not trained again. Env steps in the result count one env's steps, as the peer's do."""
+    jaxddpg half, machine and finished peer seeds (each with its date) are kept and not
+    trained again. Env steps in the result count one env's steps, as the peer's do."""
     n = cell.config.num_envs
     c = cell.config.replace(total_steps=total_steps // n, chunk_steps=total_steps // n // EVALUATIONS, eval_episodes=EVAL_EPISODES)
     out = {k: v for k, v in earlier.items() if k != "cell"} if earlier else _ours(cell, c, seeds, total_steps)
@@ -173,8 +173,7 @@ def measure(cell: Cell, seeds: int, total_steps: int, keep=lambda m: None, earli
         runs = list(out.get("peer", {}).get("runs", []))
         for seed in range(len(runs), seeds):
             keep(out)
-            runs.append({**brax_peer(cell.peer, seed, steps, c.env, EVAL_EPISODES), "date": machine()["date"],
-                         "devices": jax.device_count()})
+            runs.append({**brax_peer(cell.peer, seed, steps, c.env, EVAL_EPISODES), "date": machine()["date"]})
             scored = [[t for t in p["timeline"] if "greedy_score" in t] for p in runs]
             hits = [next(((t["env_steps"], t["seconds"]) for t in ts if t["greedy_score"] >= cell.threshold), None)
                     for ts in scored]
