@@ -105,7 +105,8 @@ def main() -> None:
     curves = {f"{m['algorithm']} {m['way']}": (m["greedy_curve"]["env_steps"], m["greedy_curve"]["scores"]) for m in results.values()}
     report.plot_curve_panels(RESULTS / f"{args.name}.png", {"Slime Volleyball against the built-in policy": (TABLE["PPO"], curves)},
                              "env steps", f"greedy score, {EVAL_EPISODES} games")
-    print(table(["algorithm", "way", "updates per env step", "game steps per seed", "seeds", f"score over {FINAL_GAMES} games, IQM [95%]",
+    print(table(["algorithm", "way", "updates per env step", "game steps per seed", "seeds",
+                 f"score over {FINAL_GAMES} games, IQM [95%]",
                  *(f"passed {n} ({v}): seeds, KM median" for n, v in TABLE.items())], [row(m) for m in results.values()]))
 
 
