@@ -69,8 +69,10 @@ def table(headers: list[str], rows: list[list]) -> str:
 
 
 def iqm_text(iq: dict, digits: int) -> str:
-    """An ``iqm_interval`` record as "IQM [low, high]" at ``digits`` decimals ("-" where none)."""
-    return "-" if iq["value"] is None else f"{iq['value']:.{digits}f} [{iq['low']:.{digits}f}, {iq['high']:.{digits}f}]"
+    """An ``iqm_interval`` record as "IQM [low, high]" at ``digits`` decimals ("-" where none,
+    as for the bounds of one run)."""
+    f = lambda v: "-" if v is None else f"{v:.{digits}f}"
+    return "-" if iq["value"] is None else f"{f(iq['value'])} [{f(iq['low'])}, {f(iq['high'])}]"
 
 
 def final_actors(c, carry, seeds: int) -> list:
