@@ -10,6 +10,7 @@ from pathlib import Path
 import jax
 
 from benchmarks import host
+from jaxddpg import cholesky
 from jaxddpg.artifacts import atomic_write
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -32,10 +33,12 @@ def seed_number(text: str) -> int:
 
 
 def machine() -> dict:
-    """The machine (``benchmarks.host.describe``) and JAX's side of it."""
+    """The machine (``benchmarks.host.describe``) and JAX's side of it, with the Cholesky
+    lowering (``jaxddpg.cholesky``: "xla" or jaxlib's "lapack"), which moves a Brax env's numbers."""
     here = host.describe()
     return {**{k: here[k] for k in ("cpu", "isa", "cores")}, "jax": jax.__version__, "backend": jax.default_backend(),
-            "devices": len(jax.devices()), **{k: here[k] for k in ("python", "date")}}
+            "devices": len(jax.devices()), "cholesky": "xla" if cholesky.inlined() else "lapack",
+            **{k: here[k] for k in ("python", "date")}}
 
 
 def median_time(fn, repeats: int) -> tuple[float, list[float]]:

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import argparse
 
-from jaxddpg.devices import unroll_threefry_on_cpu
+from jaxddpg.devices import use_cpu_lowerings
 
-unroll_threefry_on_cpu()  # as the command lines run
+use_cpu_lowerings()  # as the command lines run
 
 import jax  # noqa: E402
 import jax.numpy as jnp

@@ -22,9 +22,9 @@ from __future__ import annotations
 import argparse
 import itertools
 
-from jaxddpg.devices import unroll_threefry_on_cpu
+from jaxddpg.devices import use_cpu_lowerings
 
-unroll_threefry_on_cpu()  # as the command lines run
+use_cpu_lowerings()  # as the command lines run
 
 import jax  # noqa: E402
 import jax.numpy as jnp

@@ -218,6 +218,9 @@ def resumable(key: str, kept: dict | None, seeds: int, here: dict) -> dict | Non
     if (ran.get("cpu"), ran.get("isa"), ran.get("cores")) != (here["cpu"], here["isa"], here["cores"]):
         raise SystemExit(f"--resume: {key} was measured on {ran.get('cpu')} ({ran.get('isa')}, {ran.get('cores')} cores), "
                          f"not this {here['cpu']} ({here['isa']}, {here['cores']} cores); run it again without --resume")
+    if ran.get("cholesky", "lapack") != here["cholesky"]:  # records from before the key factored with LAPACK
+        raise SystemExit(f"--resume: {key} was measured with {ran.get('cholesky', 'lapack')}'s Cholesky, not "
+                         f"{here['cholesky']}'s (jaxddpg.cholesky); run it again without --resume")
     return kept
 
 

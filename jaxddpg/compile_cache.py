@@ -18,6 +18,7 @@ from typing import Callable
 
 import jax
 
+from jaxddpg.cholesky import inlined as cholesky_inlined
 from jaxddpg.devices import threefry_unrolled
 
 
@@ -92,7 +93,7 @@ def traced(fn: Callable, args: tuple, donate: int, what) -> Callable:
 
     ``what`` (any repr-able value) names every static input of ``fn``: its config, lengths,
     layout. The key joins it with the argument shapes and shardings, the devices, the library
-    versions, a few JAX flags, the threefry lowering and a hash of the sources. An unreadable entry is traced again
+    versions, a few JAX flags, the threefry and Cholesky lowerings and a hash of the sources. An unreadable entry is traced again
     and rewritten. When the persistent cache is off, or on several processes, ``fn`` is
     traced as usual. The returned function takes and returns the same trees as ``fn``."""
     directory = jax.config.jax_compilation_cache_dir
@@ -102,7 +103,7 @@ def traced(fn: Callable, args: tuple, donate: int, what) -> Callable:
     key = hashlib.sha256(repr((what, in_tree, [(x.shape, x.dtype, getattr(x, "sharding", None)) for x in leaves],
                                [(d.platform, d.device_kind, d.id) for d in jax.devices()],
                                [importlib.metadata.version(p) for p in _PACKAGES], _sources_digest(),
-                               [getattr(jax.config, f, None) for f in _FLAGS], threefry_unrolled())).encode()).hexdigest()
+                               [getattr(jax.config, f, None) for f in _FLAGS], threefry_unrolled(), cholesky_inlined())).encode()).hexdigest()
     path = Path(directory) / "programs" / f"{key[:32]}.jax"
     donated = tuple(range(len(jax.tree.leaves(args[:donate]))))
     try:

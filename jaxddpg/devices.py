@@ -177,15 +177,25 @@ def threefry_unrolled() -> bool:
         return False
 
 
+def use_cpu_lowerings() -> None:
+    """The command lines' CPU lowerings, for the rest of the process: the unrolled threefry,
+    and Cholesky factors in XLA's ops (``jaxddpg.cholesky``: jaxlib's LAPACK call can hang
+    a batch of Brax envs)."""
+    from jaxddpg import cholesky
+
+    unroll_threefry_on_cpu()
+    cholesky.inline_on_cpu()
+
+
 def set_up_process(one_core: bool = False) -> None:
     """What the command lines apply to their own process before training: with ``one_core``,
     ``keep_to_one_core`` (compiles still on every core); one CPU device per usable core;
-    the unrolled threefry. Process-wide, so a library caller opts in by calling it, first
+    ``use_cpu_lowerings``. Process-wide, so a library caller opts in by calling it, first
     thing (before JAX starts, for the device layout and the core)."""
     if one_core:
         keep_to_one_core()
     use_cpu_cores()
-    unroll_threefry_on_cpu()
+    use_cpu_lowerings()
     if one_core:
         compile_on_every_core()
 

@@ -20,7 +20,7 @@ from envs.render import COURTS, render_frames, write_gif
 from jaxddpg import compile_cache, greedy
 from jaxddpg.artifacts import atomic_write, load_networks, load_run
 from jaxddpg.config import check_count
-from jaxddpg.devices import unroll_threefry_on_cpu
+from jaxddpg.devices import use_cpu_lowerings
 from jaxddpg.loop import build, greedy_start
 
 
@@ -63,9 +63,9 @@ def load_policy(run_dir: Path):
 
 def main(argv: list[str] | None = None) -> dict:
     """The command line, for a fresh process: it turns the compile cache on or off and
-    lowers threefry unrolled for the rest of the process."""
+    applies the CPU lowerings for the rest of the process."""
     args = tyro.cli(Args, args=argv)
-    unroll_threefry_on_cpu()
+    use_cpu_lowerings()
     compile_cache.use(args.compile_cache)
     try:
         check_count("--episodes", args.episodes, 1)

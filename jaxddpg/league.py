@@ -31,7 +31,7 @@ from envs.registry import ENVS, check_name, make
 from jaxddpg import greedy, stats
 from jaxddpg.artifacts import atomic_write, config_dict
 from jaxddpg.config import check_count
-from jaxddpg.devices import unroll_threefry_on_cpu
+from jaxddpg.devices import use_cpu_lowerings
 from jaxddpg.evaluate import load_policy
 from jaxddpg.loop import build
 
@@ -183,9 +183,9 @@ def _check(args: Args):
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
-    """The command line, for a fresh process: it lowers threefry unrolled for the rest of it."""
+    """The command line, for a fresh process: it applies the CPU lowerings for the rest of it."""
     args = tyro.cli(Args, args=argv)
-    unroll_threefry_on_cpu()
+    use_cpu_lowerings()
     try:
         env, task = _check(args)
         players = [run_player(run, env, name) for run, name in zip(args.runs, _names(args.runs))]

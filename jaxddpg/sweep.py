@@ -32,7 +32,7 @@ from jaxddpg import artifacts, compile_cache, report, tracking
 from jaxddpg import checkpoint as ckpt
 from jaxddpg.agents import AGENTS
 from jaxddpg.config import DDPG_0_1, FAST, WRITEUP_HYPERPARAMETERS, Config, check_count, check_read, check_seconds
-from jaxddpg.devices import set_up_process, unroll_threefry_on_cpu
+from jaxddpg.devices import set_up_process, use_cpu_lowerings
 from jaxddpg.loop import task_of
 from jaxddpg.grid import Group, expand, grid_key, parse_grid, runs_of
 from jaxddpg.runner import check_memory, run
@@ -415,7 +415,7 @@ def _write_outputs(out: Path, rows, scores, table, swept, preset: str | None) ->
 
 def main(argv: list[str] | None = None) -> list[dict]:
     """The command line, for a fresh process: it sets process-wide state (the device layout,
-    the compile cache, the threefry lowering) and leaves it set. From Python, call ``sweep``."""
+    the compile cache, the CPU lowerings) and leaves it set. From Python, call ``sweep``."""
     args = tyro.cli(Args, args=argv)
     try:
         check_args(args)
@@ -429,7 +429,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         optuna.logging.set_verbosity(optuna.logging.WARNING)
     if args.coordinator:
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-        unroll_threefry_on_cpu()
+        use_cpu_lowerings()
     else:
         set_up_process()
     try:

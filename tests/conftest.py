@@ -16,10 +16,10 @@ atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _cache)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
-from jaxddpg.devices import unroll_threefry_on_cpu, use_cpu_cores  # noqa: E402
+from jaxddpg.devices import use_cpu_cores, use_cpu_lowerings  # noqa: E402
 
 use_cpu_cores(2)
-unroll_threefry_on_cpu()  # as the command lines run, so a CLI called in-process changes nothing here
+use_cpu_lowerings()  # as the command lines run, so a CLI called in-process changes nothing here
 
 import jax  # noqa: E402
 

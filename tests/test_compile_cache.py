@@ -53,12 +53,14 @@ def test_a_kept_program_is_loaded_without_tracing_and_gives_the_same_numbers(cac
         compile_cache.traced(_refuses_to_trace, (ARGS[0], jnp.zeros((2, 4))), donate=0, what=("step", 1))
 
 
-def test_the_threefry_lowering_is_part_of_a_kept_programs_key(cache_dir, monkeypatch):
-    """The unrolled and the rolled threefry are other programs (the same bits): a process
-    that did not call ``devices.unroll_threefry_on_cpu`` must not load the other's."""
-    unrolled = compile_cache.threefry_unrolled()
+@pytest.mark.parametrize("lowering", ["threefry_unrolled", "cholesky_inlined"])
+def test_each_cpu_lowering_is_part_of_a_kept_programs_key(lowering, cache_dir, monkeypatch):
+    """The unrolled and the rolled threefry (the same bits), LAPACK's Cholesky and XLA's ops
+    (the same factors to rounding), are other programs: a process that did not call
+    ``devices.use_cpu_lowerings`` must not load the other's."""
+    applied = getattr(compile_cache, lowering)()
     compile_cache.traced(_step, ARGS, donate=0, what="key")
-    monkeypatch.setattr(compile_cache, "threefry_unrolled", lambda: not unrolled)
+    monkeypatch.setattr(compile_cache, lowering, lambda: not applied)
     with pytest.raises(AssertionError, match="traced again"):
         compile_cache.traced(_refuses_to_trace, ARGS, donate=0, what="key")
 
