@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from benchmarks.common import count, table, write
+from benchmarks.common import count, machine, table, write
 
 ENVS = ("brax/reacher", "brax/inverted_double_pendulum", "brax/halfcheetah")
 LOWERINGS = ("lapack", "xla")
@@ -94,14 +94,15 @@ def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--batches", type=count, nargs="+", default=[16, 1024], help="envs per device")
     p.add_argument("--repeats", type=count, default=3, help="timed calls per cell, after the first")
-    p.add_argument("--idle", type=float, default=30.0, help="seconds without CPU time before a cell counts as hung")
+    p.add_argument("--idle", type=count, default=30, help="seconds without CPU time before a cell counts as hung")
     args = p.parse_args(argv)
     cells = [{"env": e, "envs_per_device": b, "lowering": lo, **measure(e, lo, b, args.repeats, args.idle)}
              for e in ENVS for b in args.batches for lo in LOWERINGS]
     rows = [[c["env"], c["envs_per_device"], c["lowering"], "hung" if c["hung"] else c["first_call_s"],
              "hung" if c["hung"] else float(c["env_steps_per_s"])] for c in cells]
     print(table(["env", "envs per device", "Cholesky", "first call s", "env steps/s"], rows))
-    out = {"steps": STEPS, "repeats": args.repeats, "idle_s": args.idle, "cells": cells}
+    here = {k: v for k, v in machine().items() if k not in ("devices", "cholesky")}  # each cell records its own
+    out = {"machine": here, "steps": STEPS, "repeats": args.repeats, "idle_s": args.idle, "cells": cells}
     write("cholesky_lowering", out)
     return out
 
