@@ -2,14 +2,18 @@
 XLA's ops (``jaxddpg.cholesky``, what the command lines use).
 
 Each cell runs in a fresh process (a lowering is process-wide) on the command lines' device
-layout (one XLA device per core) with the threefry lowering: ``--envs`` auto-resetting envs
+layout (one XLA device per core) with the threefry lowering: --batches auto-resetting envs
 per device under ``pmap``, random actions drawn inside a 100-step ``lax.scan``; the first
-call's seconds (trace, compile, run), then the median env steps/s over --repeats calls. A
-process that uses no CPU for --idle seconds before it finishes is recorded as hung (LAPACK's
-call waits on a thread pool it has filled: ``jaxddpg.cholesky``). Writes
-benchmarks/results/cholesky_lowering.json and prints a table.
+call's seconds (trace, compile, run), then the median env steps/s over --repeats calls;
+written to benchmarks/results/cholesky_lowering.json. With --train CELL, instead, a training
+program under each lowering: a suite cell's config (``benchmarks.suite.CELLS``) on
+--train-seeds seeds for one chunk, compiled afresh (no compile cache), its compile and wall
+seconds as the runner counts them; written to cholesky_lowering-train.json. A process that
+uses no CPU for --idle seconds before it finishes is recorded as hung (LAPACK's call waits
+on a thread pool it has filled: ``jaxddpg.cholesky``). Prints a table.
 
     python -m benchmarks.cholesky_lowering [--batches 16 1024] [--repeats 3] [--idle 30]
+                                           [--train halfcheetah-sac-brax] [--train-seeds 8]
 """
 from __future__ import annotations
 
@@ -59,17 +63,32 @@ print(json.dumps({"first_call_s": round(first, 2), "env_steps_per_s": round(devi
 """
 
 
+TRAIN = """
+import json, sys
+from jaxddpg import cholesky
+from jaxddpg.devices import unroll_threefry_on_cpu, use_cpu_cores
+use_cpu_cores(); unroll_threefry_on_cpu()
+if sys.argv[1] == "xla":
+    cholesky.inline_on_cpu()
+import jax
+from jaxddpg.artifacts import config_from_dict
+from jaxddpg.runner import run
+c = config_from_dict(json.loads(sys.argv[2]))
+r = run(c, jax.random.split(jax.random.PRNGKey(0), int(sys.argv[3])), progress=False, stop_when_solved=False)
+print(json.dumps({"compile_s": round(r.compile_seconds, 1), "wall_s": round(r.wall_seconds, 1), "devices": jax.device_count()}))
+"""
+
+
 def _cpu_seconds(pid: int) -> float:
     """User and system CPU seconds of a process so far (Linux ``/proc``)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def measure(env: str, lowering: str, batch: int, repeats: int, idle: float) -> dict:
-    """One cell in a fresh process: its first call and throughput, or ``hung`` once it has
-    used no CPU for ``idle`` seconds (LAPACK's wait) before finishing."""
-    child = subprocess.Popen([sys.executable, "-c", CELL, env, lowering, str(batch), str(repeats), str(STEPS)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def measure(code: str, args: list[str], idle: float) -> dict:
+    """``code`` run with ``args`` in a fresh process: the JSON of its last line, or ``hung``
+    once it has used no CPU for ``idle`` seconds (LAPACK's wait) before finishing."""
+    child = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     used, since = 0.0, time.monotonic()
     while child.poll() is None:
         time.sleep(1.0)
@@ -86,8 +105,24 @@ def measure(env: str, lowering: str, batch: int, repeats: int, idle: float) -> d
     out, err = child.communicate()
     if child.returncode != 0:
         error = [line for line in err.splitlines() if "Error" in line] or err.splitlines() or ["no output"]
-        raise RuntimeError(f"{env} {lowering} x{batch}: {error[-1]}")
+        raise RuntimeError(f"{' '.join(args)[:120]}: {error[-1]}")
     return {"hung": False, **json.loads(out.strip().splitlines()[-1])}
+
+
+def _train_cells(names: list[str], seeds: int, idle: int) -> list[dict]:
+    """Each named suite cell's first chunk, under each lowering, afresh."""
+    from benchmarks.suite import CELLS, EVAL_EPISODES, EVALUATIONS
+    from jaxddpg.artifacts import config_dict
+
+    cells = []
+    for name in names:
+        if name not in CELLS:
+            raise SystemExit(f"--train: no suite cell {name!r}; the cells: {', '.join(CELLS)}")
+        chunk = CELLS[name].config.total_steps // EVALUATIONS
+        c = CELLS[name].config.replace(total_steps=chunk, chunk_steps=chunk, eval_episodes=EVAL_EPISODES)
+        cells += [{"cell": name, "seeds": seeds, "lowering": lo,
+                   **measure(TRAIN, [lo, json.dumps(config_dict(c)), str(seeds)], idle)} for lo in LOWERINGS]
+    return cells
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -95,13 +130,25 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--batches", type=count, nargs="+", default=[16, 1024], help="envs per device")
     p.add_argument("--repeats", type=count, default=3, help="timed calls per cell, after the first")
     p.add_argument("--idle", type=count, default=30, help="seconds without CPU time before a cell counts as hung")
+    p.add_argument("--train", nargs="+", default=[], metavar="CELL",
+                   help="suite cells whose training program to compile instead (writes cholesky_lowering-train.json)")
+    p.add_argument("--train-seeds", type=count, default=8, help="seeds of a --train program")
     args = p.parse_args(argv)
-    cells = [{"env": e, "envs_per_device": b, "lowering": lo, **measure(e, lo, b, args.repeats, args.idle)}
+    here = {k: v for k, v in machine().items() if k not in ("devices", "cholesky")}  # each cell records its own
+    if args.train:
+        cells = _train_cells(args.train, args.train_seeds, args.idle)
+        rows = [[c["cell"], c["seeds"], c["lowering"], *(["hung"] * 2 if c["hung"] else [c["compile_s"], c["wall_s"]])]
+                for c in cells]
+        print(table(["suite cell", "seeds", "Cholesky", "compile s", "wall s (one chunk)"], rows))
+        out = {"machine": here, "idle_s": args.idle, "cells": cells}
+        write("cholesky_lowering-train", out)
+        return out
+    cells = [{"env": e, "envs_per_device": b, "lowering": lo,
+              **measure(CELL, [e, lo, str(b), str(args.repeats), str(STEPS)], args.idle)}
              for e in ENVS for b in args.batches for lo in LOWERINGS]
     rows = [[c["env"], c["envs_per_device"], c["lowering"], "hung" if c["hung"] else c["first_call_s"],
              "hung" if c["hung"] else float(c["env_steps_per_s"])] for c in cells]
     print(table(["env", "envs per device", "Cholesky", "first call s", "env steps/s"], rows))
-    here = {k: v for k, v in machine().items() if k not in ("devices", "cholesky")}  # each cell records its own
     out = {"machine": here, "steps": STEPS, "repeats": args.repeats, "idle_s": args.idle, "cells": cells}
     write("cholesky_lowering", out)
     return out

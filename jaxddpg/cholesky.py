@@ -6,7 +6,7 @@ Hessian, at every physics step: a batch of small matrices, one per env. jaxlib 0
 as many of these calls run at once as the pool has threads (two devices' programs on a
 2-core machine, or independent branches of one program), every pool thread waits and the
 process hangs at 0% CPU (``docs/results.md``, "Cholesky on CPU"). Written out in XLA's
-ops, a factor is one fused kernel over the batch: no call, no wait, and as fast.
+ops, a factor is one fused kernel over the batch: no call and no wait.
 Matrices past ``UNROLLED`` rows, and complex ones, go to XLA's own Cholesky expansion,
 which also runs without the pool. The factors equal LAPACK's to float rounding, so the
 numbers of a Brax env change in the last bits; a process-wide lowering, applied by
