@@ -110,14 +110,16 @@ def measure(code: str, args: list[str], idle: float) -> dict:
 
 
 def _train_cells(names: list[str], seeds: int, idle: int) -> list[dict]:
-    """Each named suite cell's first chunk, under each lowering, afresh."""
+    """Each named suite cell's first chunk, under each lowering, afresh (this process, which
+    compiles nothing, takes the suite's process set-up on import)."""
     from benchmarks.suite import CELLS, EVAL_EPISODES, EVALUATIONS
     from jaxddpg.artifacts import config_dict
 
+    unknown = [name for name in names if name not in CELLS]
+    if unknown:
+        raise SystemExit(f"--train: no suite cell {unknown[0]!r}; the cells: {', '.join(CELLS)}")
     cells = []
     for name in names:
-        if name not in CELLS:
-            raise SystemExit(f"--train: no suite cell {name!r}; the cells: {', '.join(CELLS)}")
         chunk = CELLS[name].config.total_steps // EVALUATIONS
         c = CELLS[name].config.replace(total_steps=chunk, chunk_steps=chunk, eval_episodes=EVAL_EPISODES)
         cells += [{"cell": name, "seeds": seeds, "lowering": lo,
