@@ -31,18 +31,22 @@ ENVS = ("brax/reacher", "brax/inverted_double_pendulum", "brax/halfcheetah")
 LOWERINGS = ("lapack", "xla")
 STEPS = 100
 
-CELL = """
+SET_UP = """
 import json, sys, time
-import jax, jax.numpy as jnp
 from jaxddpg import cholesky
 from jaxddpg.devices import unroll_threefry_on_cpu, use_cpu_cores
 use_cpu_cores(); unroll_threefry_on_cpu()
-if sys.argv[2] == "xla":
+if sys.argv[1] == "xla":
     cholesky.inline_on_cpu()
+import jax
+"""
+"""A cell's first lines: the command lines' layout and threefry, and the lowering sys.argv[1]."""
+
+CELL = SET_UP + """
 from envs import make_vec_env, registry
 from benchmarks.common import median_time
 n = int(sys.argv[3])
-env = make_vec_env(n, registry.make(sys.argv[1]))
+env = make_vec_env(n, registry.make(sys.argv[2]))
 devices, repeats, steps = jax.local_device_count(), int(sys.argv[4]), int(sys.argv[5])
 
 def rollout(key):
@@ -63,14 +67,7 @@ print(json.dumps({"first_call_s": round(first, 2), "env_steps_per_s": round(devi
 """
 
 
-TRAIN = """
-import json, sys
-from jaxddpg import cholesky
-from jaxddpg.devices import unroll_threefry_on_cpu, use_cpu_cores
-use_cpu_cores(); unroll_threefry_on_cpu()
-if sys.argv[1] == "xla":
-    cholesky.inline_on_cpu()
-import jax
+TRAIN = SET_UP + """
 from jaxddpg.artifacts import config_from_dict
 from jaxddpg.runner import run
 c = config_from_dict(json.loads(sys.argv[2]))
@@ -146,7 +143,7 @@ def main(argv: list[str] | None = None) -> dict:
         write("cholesky_lowering-train", out)
         return out
     cells = [{"env": e, "envs_per_device": b, "lowering": lo,
-              **measure(CELL, [e, lo, str(b), str(args.repeats), str(STEPS)], args.idle)}
+              **measure(CELL, [lo, e, str(b), str(args.repeats), str(STEPS)], args.idle)}
              for e in ENVS for b in args.batches for lo in LOWERINGS]
     rows = [[c["env"], c["envs_per_device"], c["lowering"], "hung" if c["hung"] else c["first_call_s"],
              "hung" if c["hung"] else float(c["env_steps_per_s"])] for c in cells]
